@@ -321,7 +321,7 @@ fn main() {
     // passes: then a quick run (its cost checks still assert), one repetition.
     let under_test = !args.iter().any(|a| a == "--bench");
     let quick = under_test || args.iter().any(|a| a == "--quick");
-    // `--only paris|512|339|city|1k|ra|post|clearance` runs one part (for profiling).
+    // `--only paris|512|339|city|1k|ra|post|po|clearance` runs one part (for profiling).
     let only = args
         .iter()
         .position(|a| a == "--only")
@@ -550,6 +550,53 @@ fn main() {
                 ms(t1) / n,
                 ms(tpo) / wps.len().max(1) as f64,
                 ms(tpo) / ms(t1)
+            );
+        }
+    }
+
+    // Post-optimization alone (no search timed): the paper's Alg. 2 (no clearance) and with
+    // the flight clearance, on the grid paths of every instance's queries (k = 1).
+    if on("po") {
+        println!("\n| instance | paths | post-opt ms/path (clearance 0) | (clearance 1 m) |");
+        println!("|---|---:|---:|---:|");
+        let sets: Vec<(&str, &RiskGrid, &[Query])> = vec![
+            ("Paris_1_256", &paris, &pq),
+            ("random 512x512", &g512, &q512),
+            ("random 339x131 (grid 0)", &g339[0].0, &g339[0].1),
+            ("built-in city 339x131", &city, &qcity),
+            ("random 1000x1000", &g1k, &q1k),
+        ];
+        for (name, g, qs) in sets {
+            let mut s = Searcher::new();
+            let o = PlanOptions::riskastar(1.0);
+            let wps: Vec<_> = qs
+                .iter()
+                .filter_map(|&q| {
+                    s.search(g, q.0, q.1, &o, &Everywhere, &Budget::unlimited())
+                        .ok()
+                })
+                .map(|p| p.waypoints(g))
+                .collect();
+            let time = |c: f64| -> Duration {
+                wps.iter()
+                    .map(|w| {
+                        best_of(reps, || {
+                            drop(black_box(post_optimize_with_clearance(
+                                g,
+                                w,
+                                LosCost::Exact,
+                                c,
+                            )))
+                        })
+                    })
+                    .sum()
+            };
+            let n = wps.len().max(1) as f64;
+            println!(
+                "| {name} | {} | {:.4} | {:.4} |",
+                wps.len(),
+                ms(time(0.0)) / n,
+                ms(time(1.0)) / n
             );
         }
     }

@@ -20,6 +20,16 @@ pub const NO_FLY: f32 = 1.0;
 /// Default floor for flyable risk-costs.
 pub const DEFAULT_R_MIN: f64 = 0.01;
 
+/// `x.floor() as i64`, the same value for every `x` (saturating, NaN to 0), without the
+/// library call that `f64::floor` is on baseline x86-64 (no rounding instruction before
+/// SSE4.1). Line-of-sight walks and leg checks floor several coordinates per cell crossed;
+/// a profile of post-optimization showed `floor` alone at a sixth of its time.
+#[inline(always)]
+pub fn floor_to_i64(x: f64) -> i64 {
+    let t = x as i64; // truncates towards zero, saturates, NaN -> 0
+    t.saturating_sub(((t as f64) > x) as i64)
+}
+
 /// A grid cell: `x` = column, `y` = row from the top of the map file.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
 pub struct Cell {
@@ -408,8 +418,8 @@ impl RiskGrid {
         if u < 0.0 || v < 0.0 || u > self.width as f64 || v > self.height as f64 {
             return None;
         }
-        let cx = (u.floor() as i64).min(self.width as i64 - 1);
-        let row_from_bottom = (v.floor() as i64).min(self.height as i64 - 1);
+        let cx = floor_to_i64(u).min(self.width as i64 - 1);
+        let row_from_bottom = floor_to_i64(v).min(self.height as i64 - 1);
         let cy = self.height as i64 - 1 - row_from_bottom;
         Some(Cell::new(cx as u32, cy as u32))
     }
@@ -428,6 +438,46 @@ impl RiskGrid {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn floor_to_i64_is_floor_as_i64() {
+        let mut rng = crate::rng::SplitMix64::new(3);
+        let mut xs = vec![
+            0.0,
+            -0.0,
+            0.5,
+            -0.5,
+            1.0,
+            -1.0,
+            1e-300,
+            -1e-300,
+            2.5,
+            -2.5,
+            1e15 + 0.5,
+            -(1e15 + 0.5),
+            9.2e18,
+            -9.2e18,
+            1e19,
+            -1e19,
+            i64::MAX as f64,
+            i64::MIN as f64,
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+            f64::NAN,
+            f64::MAX,
+            f64::MIN,
+            f64::EPSILON,
+            1.0 - f64::EPSILON,
+            -1.0 + f64::EPSILON,
+        ];
+        for _ in 0..100_000 {
+            xs.push(rng.range_f64(-5000.0, 5000.0));
+            xs.push((rng.below(20_000) as f64 - 10_000.0) * 0.25);
+        }
+        for x in xs {
+            assert_eq!(floor_to_i64(x), x.floor() as i64, "{x:e}");
+        }
+    }
 
     #[test]
     fn world_frame_origin_is_south_west() {

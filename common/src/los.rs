@@ -12,7 +12,7 @@
 //! The paper's own version, sampling at a step comparable to the resolution, is
 //! [`sampled_cost`].
 
-use crate::grid::{Cell, Point, RiskGrid};
+use crate::grid::{Cell, Point, RiskGrid, floor_to_i64};
 
 /// Tolerance, in cells, for "touches": a segment passing within this distance of a cell's
 /// boundary counts as touching the cell.
@@ -47,14 +47,13 @@ pub fn for_each_touched_cell(
     }
     let du = u1 - u0;
     let dw = w1 - w0;
-    let c_first = (u0.min(u1) - TOUCH_EPS).floor() as i64;
-    let c_last = (u0.max(u1) + TOUCH_EPS).floor() as i64;
-    let cols: Box<dyn Iterator<Item = i64>> = if du >= 0.0 {
-        Box::new(c_first..=c_last)
-    } else {
-        Box::new((c_first..=c_last).rev())
-    };
-    for c in cols {
+    let c_first = floor_to_i64(u0.min(u1) - TOUCH_EPS);
+    let c_last = floor_to_i64(u0.max(u1) + TOUCH_EPS);
+    // Columns in the direction of travel, then rows likewise: plain index loops (this runs
+    // for every line-of-sight probe of post-optimization and every leg check, so no boxed
+    // iterators and no allocation).
+    for kc in 0..=(c_last - c_first) {
+        let c = if du >= 0.0 { c_first + kc } else { c_last - kc };
         if c < 0 || c >= grid.width() as i64 {
             // Only reachable through the tolerance at the map's own edge: nothing there.
             continue;
@@ -72,14 +71,10 @@ pub fn for_each_touched_cell(
         }
         let wa = w0 + dw * t0;
         let wb = w0 + dw * t1;
-        let r_first = (wa.min(wb) - TOUCH_EPS).floor() as i64;
-        let r_last = (wa.max(wb) + TOUCH_EPS).floor() as i64;
-        let rows: Box<dyn Iterator<Item = i64>> = if dw >= 0.0 {
-            Box::new(r_first..=r_last)
-        } else {
-            Box::new((r_first..=r_last).rev())
-        };
-        for r in rows {
+        let r_first = floor_to_i64(wa.min(wb) - TOUCH_EPS);
+        let r_last = floor_to_i64(wa.max(wb) + TOUCH_EPS);
+        for kr in 0..=(r_last - r_first) {
+            let r = if dw >= 0.0 { r_first + kr } else { r_last - kr };
             if r < 0 || r >= grid.height() as i64 {
                 continue;
             }
@@ -153,6 +148,16 @@ impl ContainsLast for Vec<Cell> {
 /// Exact integral of the risk-cost along `p -> q` (metres x risk). `None` when the segment
 /// leaves the map.
 pub fn exact_cost(grid: &RiskGrid, p: Point, q: Point) -> Option<f64> {
+    exact_cost_up_to(grid, p, q, f64::INFINITY)
+}
+
+/// [`exact_cost`], except that the walk stops as soon as the running integral exceeds
+/// `limit`, returning that partial sum. The terms are never negative, so the partial sums
+/// never decrease, in floating point too: the result is `<= limit` exactly when
+/// [`exact_cost`] is, and then it is the same number. Post-optimization only asks whether a
+/// shortcut is cheaper than the stretch it replaces, and most rejected probes are rejected
+/// within their first cells.
+pub fn exact_cost_up_to(grid: &RiskGrid, p: Point, q: Point, limit: f64) -> Option<f64> {
     let (u0, w0) = to_uw(grid, p);
     let (u1, w1) = to_uw(grid, q);
     let (wd, hd) = (grid.width() as f64, grid.height() as f64);
@@ -174,10 +179,12 @@ pub fn exact_cost(grid: &RiskGrid, p: Point, q: Point) -> Option<f64> {
             return f64::INFINITY;
         }
         let a = a0 + da * t;
+        // floor(a) + 1 or ceil(a) - 1; `a` lies on the map (checked above), far below 2^53,
+        // so the integer round trip is exact.
         let nxt = if da > 0.0 {
-            a.floor() + 1.0
+            floor_to_i64(a) as f64 + 1.0
         } else {
-            a.ceil() - 1.0
+            -(floor_to_i64(-a) as f64) - 1.0
         };
         let tn = (nxt - a0) / da;
         // Guard against rounding leaving us on the same line.
@@ -195,10 +202,13 @@ pub fn exact_cost(grid: &RiskGrid, p: Point, q: Point) -> Option<f64> {
     while t < 1.0 {
         let tn = next_t(u0, du, t).min(next_t(w0, dw, t)).min(1.0);
         let tm = 0.5 * (t + tn);
-        let cu = ((u0 + du * tm).floor() as i64).clamp(0, w - 1);
-        let cw = ((w0 + dw * tm).floor() as i64).clamp(0, h - 1);
+        let cu = floor_to_i64(u0 + du * tm).clamp(0, w - 1);
+        let cw = floor_to_i64(w0 + dw * tm).clamp(0, h - 1);
         total += grid.risk(Cell::new(cu as u32, cw as u32)) * (tn - t) * len;
         t = tn;
+        if total > limit {
+            break;
+        }
     }
     Some(total)
 }
@@ -231,6 +241,115 @@ mod tests {
             true
         });
         v
+    }
+
+    /// The touched-cell walk as it was first written (boxed range iterators per column),
+    /// kept as the reference for the allocation-free loops.
+    fn touched_reference(grid: &RiskGrid, p: Point, q: Point) -> (bool, Vec<Cell>) {
+        let (u0, w0) = to_uw(grid, p);
+        let (u1, w1) = to_uw(grid, q);
+        let (wd, hd) = (grid.width() as f64, grid.height() as f64);
+        let out = |u: f64, w: f64| {
+            u < -TOUCH_EPS || w < -TOUCH_EPS || u > wd + TOUCH_EPS || w > hd + TOUCH_EPS
+        };
+        if out(u0, w0) || out(u1, w1) {
+            return (false, vec![]);
+        }
+        let (du, dw) = (u1 - u0, w1 - w0);
+        let c_first = (u0.min(u1) - TOUCH_EPS).floor() as i64;
+        let c_last = (u0.max(u1) + TOUCH_EPS).floor() as i64;
+        let cols: Box<dyn Iterator<Item = i64>> = if du >= 0.0 {
+            Box::new(c_first..=c_last)
+        } else {
+            Box::new((c_first..=c_last).rev())
+        };
+        let mut v = vec![];
+        for c in cols {
+            if c < 0 || c >= grid.width() as i64 {
+                continue;
+            }
+            let (t0, t1) = if du.abs() < 1e-15 {
+                (0.0, 1.0)
+            } else {
+                let ta = (c as f64 - TOUCH_EPS - u0) / du;
+                let tb = (c as f64 + 1.0 + TOUCH_EPS - u0) / du;
+                (ta.min(tb).max(0.0), ta.max(tb).min(1.0))
+            };
+            if t0 > t1 {
+                continue;
+            }
+            let (wa, wb) = (w0 + dw * t0, w0 + dw * t1);
+            let r_first = (wa.min(wb) - TOUCH_EPS).floor() as i64;
+            let r_last = (wa.max(wb) + TOUCH_EPS).floor() as i64;
+            let rows: Box<dyn Iterator<Item = i64>> = if dw >= 0.0 {
+                Box::new(r_first..=r_last)
+            } else {
+                Box::new((r_first..=r_last).rev())
+            };
+            for r in rows {
+                if r >= 0 && r < grid.height() as i64 {
+                    v.push(Cell::new(c as u32, r as u32));
+                }
+            }
+        }
+        (true, v)
+    }
+
+    #[test]
+    fn touched_cells_match_the_reference_walk() {
+        let g = RiskGrid::uniform(12, 9, 2.5, 0.5).unwrap();
+        let mut rng = crate::rng::SplitMix64::new(7);
+        // Random points, points on cell lines and corners (where the tolerance matters),
+        // and points just outside the map.
+        let coord = |rng: &mut crate::rng::SplitMix64, max: f64| match rng.below(3) {
+            0 => rng.range_f64(-0.5, max + 0.5),
+            1 => (rng.below((max / 2.5) as u64 + 1) as f64) * 2.5,
+            _ => rng.below((max / 2.5) as u64) as f64 * 2.5 + 1.25,
+        };
+        for _ in 0..20_000 {
+            let p = Point::new(coord(&mut rng, 30.0), coord(&mut rng, 22.5));
+            let q = Point::new(coord(&mut rng, 30.0), coord(&mut rng, 22.5));
+            let (ok, want) = touched_reference(&g, p, q);
+            let mut got = vec![];
+            let ok2 = for_each_touched_cell(&g, p, q, |c| {
+                got.push(c);
+                true
+            });
+            assert_eq!((ok2, &got), (ok, &want), "{p:?} -> {q:?}");
+        }
+    }
+
+    /// The bounded walk decides `cost <= limit` exactly as the full one, and returns the
+    /// full cost whenever that holds.
+    #[test]
+    fn bounded_cost_decides_like_the_full_cost() {
+        let mut rng = crate::rng::SplitMix64::new(11);
+        let mut g = RiskGrid::uniform(15, 11, 5.0, 0.5).unwrap();
+        for y in 0..11 {
+            for x in 0..15 {
+                g.set(Cell::new(x, y), rng.range_f64(0.01, 0.99) as f32)
+                    .unwrap();
+            }
+        }
+        let mut stopped_early = 0;
+        for _ in 0..5_000 {
+            let p = Point::new(rng.range_f64(0.0, 75.0), rng.range_f64(0.0, 55.0));
+            let q = Point::new(rng.range_f64(0.0, 75.0), rng.range_f64(0.0, 55.0));
+            let full = exact_cost(&g, p, q).unwrap();
+            for limit in [full, full * rng.range_f64(0.0, 2.0), full * 0.5, 0.0] {
+                let b = exact_cost_up_to(&g, p, q, limit).unwrap();
+                assert_eq!(b <= limit, full <= limit, "{p:?} -> {q:?}, limit {limit}");
+                if full <= limit {
+                    assert_eq!(b, full);
+                } else if b < full {
+                    stopped_early += 1;
+                }
+            }
+        }
+        assert!(
+            stopped_early > 1000,
+            "the walk never stopped early: {stopped_early}"
+        );
     }
 
     #[test]

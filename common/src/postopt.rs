@@ -104,12 +104,16 @@ fn post_optimize_points_with(
         }
         let (a, b) = (pts[j], pts[k]);
         let seg_cost: f64 = costs[j..k].iter().sum();
-        let accepted = los::segment_keeps_clearance(grid, a, b, clearance_m)
-            && match piece_cost(grid, a, b, mode) {
-                // Small slack for rounding so that exactly-equal straight runs are merged.
-                Some(c) => c <= seg_cost + 1e-9 * seg_cost.max(1.0),
-                None => false,
-            };
+        // Small slack for rounding so that exactly-equal straight runs are merged.
+        let limit = seg_cost + 1e-9 * seg_cost.max(1.0);
+        // The cost test first: it rejects most probes, and (exact cost) within a few cells,
+        // before the safety walks run; both must pass, so the order changes no decision.
+        let cheap_enough = match mode {
+            LosCost::Exact => los::exact_cost_up_to(grid, a, b, limit),
+            LosCost::Sampled => los::sampled_cost(grid, a, b, grid.cell_size_m()),
+        }
+        .is_some_and(|c| c <= limit);
+        let accepted = cheap_enough && los::segment_keeps_clearance(grid, a, b, clearance_m);
         if accepted {
             // Replace pts[j+1..k] by points interpolated along a -> b.
             let len = a.dist(b);
@@ -171,6 +175,84 @@ mod tests {
     use super::*;
     use crate::grid::Cell;
     use crate::search::{Budget, PlanOptions, plan};
+
+    /// Alg. 2 written plainly (safety walk first, then the full cost of every probe), the
+    /// reference for the cheaper test order and the bounded cost walk of
+    /// `post_optimize_points_with`.
+    fn reference_points(g: &RiskGrid, points: &[Point], mode: LosCost, c: f64) -> Vec<Point> {
+        let mut pts = points.to_vec();
+        if pts.len() < 3 {
+            return pts;
+        }
+        let mut costs: Vec<f64> = pts
+            .windows(2)
+            .map(|w| piece_cost(g, w[0], w[1], mode).unwrap())
+            .collect();
+        let (mut j, mut k) = (0usize, 2usize);
+        while j + 1 < pts.len() && k < pts.len() {
+            if k < j + 2 {
+                k = j + 2;
+                continue;
+            }
+            let (a, b) = (pts[j], pts[k]);
+            let seg: f64 = costs[j..k].iter().sum();
+            let ok = los::segment_keeps_clearance(g, a, b, c)
+                && piece_cost(g, a, b, mode).is_some_and(|x| x <= seg + 1e-9 * seg.max(1.0));
+            if !ok {
+                j += 1;
+                continue;
+            }
+            let m = ((a.dist(b) / g.cell_size_m()).ceil() as usize).max(1);
+            let inner: Vec<Point> = (1..m).map(|i| a.lerp(b, i as f64 / m as f64)).collect();
+            let mut prev = a;
+            let mut ic = vec![];
+            for &p in inner.iter().chain(std::iter::once(&b)) {
+                ic.push(piece_cost(g, prev, p, mode).unwrap());
+                prev = p;
+            }
+            let n = inner.len();
+            pts.splice(j + 1..k, inner);
+            costs.splice(j..k, ic);
+            k = j + n + 2;
+        }
+        pts
+    }
+
+    #[test]
+    fn same_points_as_the_plain_alg2() {
+        let mut rng = crate::rng::SplitMix64::new(5);
+        let mut compared = 0;
+        for case in 0..40 {
+            let (w, h) = (30 + rng.below(30) as u32, 20 + rng.below(30) as u32);
+            let mut g = RiskGrid::uniform(w, h, 5.0, 0.3).unwrap();
+            for y in 0..h {
+                for x in 0..w {
+                    let v = if rng.below(9) == 0 {
+                        1.0
+                    } else {
+                        rng.range_f64(0.02, 0.9)
+                    };
+                    g.set(Cell::new(x, y), v as f32).unwrap();
+                }
+            }
+            let (s, t) = (Cell::new(0, 0), Cell::new(w - 1, h - 1));
+            g.set(s, 0.1).unwrap();
+            g.set(t, 0.1).unwrap();
+            let Ok(p) = plan(&g, s, t, &PlanOptions::default(), &Budget::unlimited()) else {
+                continue;
+            };
+            let wps = p.waypoints(&g);
+            for mode in [LosCost::Exact, LosCost::Sampled] {
+                for c in [0.0, 1.0] {
+                    let got = post_optimize_points_with(&g, &wps, mode, c);
+                    let want = reference_points(&g, &wps, mode, c);
+                    assert_eq!(got, want, "case {case}, {mode:?}, clearance {c}");
+                    compared += 1;
+                }
+            }
+        }
+        assert!(compared >= 80, "only {compared} paths compared");
+    }
 
     #[test]
     fn shortcut_on_uniform_map_is_straight() {
