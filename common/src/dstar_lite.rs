@@ -25,7 +25,8 @@
 //!   `update_cells`; `update_cells` never moves the start).
 //!
 //! **Engine.** Per-cell state (`g`, `rhs`, the risk snapshot and the queue stamp) is one packed
-//! 24-byte record, so touching a neighbour touches one place; neighbours are enumerated with
+//! 20-byte record (`repr(packed(4))`: without it the `f64` alignment pads it to 24, and at
+//! 1024^2 the search is bound by memory traffic), so touching a neighbour touches one place; neighbours are enumerated with
 //! the move rules resolved once per cell (the four orthogonal flyability flags decide the
 //! diagonals), and cell coordinates come from an exact multiply-shift division. The queue
 //! (`KeyQueue`) is a bucket queue on `k1` with an exact `(k1, k2, index)` order inside the
@@ -44,9 +45,9 @@
 //! **Memory per UAV.** The search keeps, per map cell: its own snapshot of the risk-cost
 //! (`f32`, 4 B: the map the search believes, so that changes are repaired against the values
 //! it was built on), `g` and `rhs` (`f64`, 8 B each) and a queue stamp (`u32`, 4 B) =
-//! **24 bytes per cell**, plus 24 bytes per queue entry (lazy deletion; the queue holds the
+//! **20 bytes per cell**, plus 24 bytes per queue entry (lazy deletion; the queue holds the
 //! search frontier, typically a few percent of the cells) and the bucket ring's 2048 vector
-//! headers (48 KB). A 1024 x 1024 map: ~25 MB per UAV; 4096 x 4096: ~400 MB per UAV.
+//! headers (48 KB). A 1024 x 1024 map: ~21 MB per UAV; 4096 x 4096: ~336 MB per UAV.
 //! [`DStarLite::memory_bytes`] reports the actual figure; a planner serving many UAVs on large
 //! maps should prefer Borderland (no per-UAV state) or cap the number of D* Lite searches it
 //! keeps.
@@ -243,7 +244,7 @@ impl KeyQueue {
             .sort_unstable_by_key(|e| std::cmp::Reverse(e.rank()));
     }
 
-    #[inline]
+    #[inline(always)]
     fn push(&mut self, e: Entry) {
         let b = self.bucket(e.key.0);
         if b > self.cur {
@@ -355,8 +356,10 @@ impl KeyQueue {
     }
 }
 
-/// Search state of one cell.
+/// Search state of one cell. Packed to 20 bytes (4-byte alignment; fields are only ever
+/// copied, never borrowed, which `packed` requires).
 #[derive(Debug, Clone, Copy)]
+#[repr(C, packed(4))]
 struct Node {
     g: f64,
     rhs: f64,
@@ -549,7 +552,7 @@ impl DStarLite {
         )
     }
 
-    #[inline]
+    #[inline(always)]
     fn push(&mut self, i: usize, key: Key) {
         if self.next_stamp == u32::MAX {
             self.renumber();
@@ -687,7 +690,7 @@ impl DStarLite {
     /// rhs)` and an older or equal `h + k_m`, so it is still a lower bound of the current
     /// key, which is all D* Lite asks of a queued key (a popped entry whose key is too low is
     /// re-keyed). This saves a push per such update.
-    #[inline]
+    #[inline(always)]
     fn update_vertex_from(&mut self, i: usize, x: usize, y: usize, m_old: f64) {
         let n = self.nodes[i];
         if n.g != n.rhs {
