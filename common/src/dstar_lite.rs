@@ -808,20 +808,58 @@ impl DStarLite {
         let vals = new_grid.values();
         let x1 = x1.min(self.width - 1);
         let y1 = y1.min(self.height - 1);
-        let mut changed = Vec::new();
+        if heuristic_floor(new_grid) < self.h_floor {
+            // A restart: `update_cells` takes the whole new map.
+            return self.update_cells(&[self.start()], new_grid);
+        }
+        if x0 > x1 || y0 > y1 {
+            return Ok(());
+        }
+        // What `update_cells` does with the rectangle's differing cells, without the cell
+        // list and its sort: take the new values, then visit the rectangle grown by one cell
+        // in row-major order (ascending index, the order `update_cells` sorts into) and repair
+        // every cell with a changed cell among itself and its 8 neighbours. Only the changed
+        // cells' bounding box is visited (the service passes the whole map).
+        let (w, h) = (self.width as usize, self.height as usize);
+        let (x0, y0, x1, y1) = (x0 as usize, y0 as usize, x1 as usize, y1 as usize);
+        let pw = x1 - x0 + 1;
+        let mut mask = vec![false; pw * (y1 - y0 + 1)];
+        let (mut bx0, mut by0, mut bx1, mut by1) = (usize::MAX, usize::MAX, 0, 0);
         for y in y0..=y1 {
-            let base = (y * self.width) as usize;
             for x in x0..=x1 {
-                let i = base + x as usize;
+                let i = y * w + x;
                 if self.nodes[i].risk != vals[i] {
-                    changed.push(Cell::new(x, y));
+                    self.nodes[i].risk = vals[i];
+                    mask[(y - y0) * pw + (x - x0)] = true;
+                    (bx0, by0, bx1, by1) = (bx0.min(x), by0.min(y), bx1.max(x), by1.max(y));
                 }
             }
         }
-        if heuristic_floor(new_grid) < self.h_floor {
-            changed.push(self.start());
+        if bx0 == usize::MAX {
+            return Ok(());
         }
-        self.update_cells(&changed, new_grid)
+        self.computed = false;
+        let changed_at = |x: usize, y: usize| {
+            (x0..=x1).contains(&x) && (y0..=y1).contains(&y) && mask[(y - y0) * pw + (x - x0)]
+        };
+        let gi = self.goal as usize;
+        for y in by0.saturating_sub(1)..=(by1 + 1).min(h - 1) {
+            for x in bx0.saturating_sub(1)..=(bx1 + 1).min(w - 1) {
+                let near = (y.saturating_sub(1)..=(y + 1).min(h - 1)).any(|ny| {
+                    (x.saturating_sub(1)..=(x + 1).min(w - 1)).any(|nx| changed_at(nx, ny))
+                });
+                if !near {
+                    continue;
+                }
+                let i = y * w + x;
+                let n = self.nodes[i];
+                if i != gi {
+                    self.nodes[i].rhs = self.best_rhs(i, x, y);
+                }
+                self.update_vertex_from(i, x, y, n.g.min(n.rhs));
+            }
+        }
+        Ok(())
     }
 
     /// ComputeShortestPath of the optimized D* Lite. Stops early (leaving a state that a later
@@ -1014,6 +1052,80 @@ mod tests {
 
     fn close(a: f64, b: f64) -> bool {
         (a - b).abs() <= 1e-9 * a.abs().max(1.0)
+    }
+
+    /// `update_rect` (a mask over the rectangle, no cell list) leaves exactly the state that
+    /// `update_cells` with the rectangle's differing cells leaves, and both repair alike.
+    #[test]
+    fn update_rect_equals_update_cells() {
+        let (w, h) = (48u32, 36u32);
+        let mut rng = crate::rng::SplitMix64::new(21);
+        for trial in 0..60 {
+            let vals: Vec<f32> = (0..w * h)
+                .map(|_| {
+                    if rng.below(10) == 0 {
+                        1.0
+                    } else {
+                        rng.range_f64(0.0, 0.8) as f32
+                    }
+                })
+                .collect();
+            let g0 = RiskGrid::new(w, h, 5.0, 0.01, vals).unwrap();
+            let (start, goal) = (Cell::new(0, 0), Cell::new(w - 1, h - 1));
+            let mut g0 = g0;
+            g0.set(start, 0.2).unwrap();
+            g0.set(goal, 0.2).unwrap();
+            let mut a = DStarLite::new(&g0, start, goal).unwrap();
+            if a.compute_shortest_path(&Budget::unlimited()).is_err() {
+                continue;
+            }
+            let mut b = a.clone();
+            let mut g1 = g0.clone();
+            let (x0, y0) = (rng.below(w as u64) as u32, rng.below(h as u64) as u32);
+            let (x1, y1) = (
+                (x0 + rng.below(15) as u32).min(w - 1),
+                (y0 + rng.below(15) as u32).min(h - 1),
+            );
+            for y in y0..=y1 {
+                for x in x0..=x1 {
+                    let c = Cell::new(x, y);
+                    if c != start && c != goal && rng.below(3) > 0 {
+                        let v = if rng.below(4) == 0 {
+                            1.0
+                        } else {
+                            rng.range_f64(0.0, 0.9)
+                        };
+                        g1.set(c, v as f32).unwrap();
+                    }
+                }
+            }
+            let changed: Vec<Cell> = (y0..=y1)
+                .flat_map(|y| (x0..=x1).map(move |x| Cell::new(x, y)))
+                .filter(|&c| g0.risk(c) != g1.risk(c))
+                .collect();
+            // Sometimes the whole map, as the service passes it.
+            if trial % 3 == 0 {
+                a.update_rect(&g1, 0, 0, w - 1, h - 1).unwrap();
+            } else {
+                a.update_rect(&g1, x0, y0, x1, y1).unwrap();
+            }
+            b.update_cells(&changed, &g1).unwrap();
+            let bits = |d: &DStarLite| -> Vec<(u64, u64, u32, u32)> {
+                d.nodes
+                    .iter()
+                    .map(|n| (n.g.to_bits(), n.rhs.to_bits(), n.risk.to_bits(), n.stamp))
+                    .collect()
+            };
+            assert!(bits(&a) == bits(&b), "trial {trial}: states differ");
+            assert_eq!(a.queue_len(), b.queue_len(), "trial {trial}");
+            let sa = a.compute_shortest_path(&Budget::unlimited());
+            let sb = b.compute_shortest_path(&Budget::unlimited());
+            assert_eq!(sa, sb, "trial {trial}");
+            if sa.is_ok() {
+                let cells = |d: &DStarLite| d.path().map(|p| p.cells);
+                assert_eq!(cells(&a), cells(&b), "trial {trial}");
+            }
+        }
     }
 
     /// Maps where most cells sit at the `r_min` floor (the built-in city's streets): the
