@@ -33,8 +33,10 @@
 //! its cost is what the search touches, not the map size (Borderland runs many small
 //! windowed searches on big maps). The open set is a bucket queue over `f` with an exact
 //! order inside the current bucket (`BucketQueue`), identical in its pops to a binary heap
-//! with the Alg. 1 order, checked by tests. Work is bounded by a caller-supplied [`Budget`]
-//! (expansions and a stop check), because `common` never reads the clock.
+//! with the Alg. 1 order, checked by tests. An interior cell tests its eight moves without
+//! branches and then applies only the improving ones, in the same order. Work is bounded by
+//! a caller-supplied [`Budget`] (expansions and a stop check), because `common` never reads
+//! the clock.
 
 use std::cmp::Ordering;
 use std::collections::BinaryHeap;
@@ -260,12 +262,13 @@ impl<F: Fn(u32, u32) -> bool> std::fmt::Debug for FnRegion<F> {
     }
 }
 
-/// An open-set entry: the node's `f`, its risk-cost (the Alg. 1 tie-break) and its index.
-#[derive(Debug, Clone, Copy)]
+/// An open-set entry: the node's `f`, its risk-cost (the Alg. 1 tie-break) and its index,
+/// stored as the one integer key of the Alg. 1 order (see [`OpenEntry::new`]), so that the
+/// queue compares entries without assembling keys.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
 struct OpenEntry {
-    f: f64,
-    r: f32,
-    idx: u32,
+    /// `f` bits (high 64), risk-cost bits (next 32), cell index (low 32).
+    key: u128,
 }
 
 impl OpenEntry {
@@ -273,18 +276,30 @@ impl OpenEntry {
     /// risk-cost first (lines 6-7); then the lower index, so that the order is total and runs
     /// are reproducible. `f` and `r` are never negative, and for non-negative floats the
     /// IEEE-754 bit patterns order like the values (the same order as `total_cmp`).
-    #[inline]
+    #[inline(always)]
+    fn new(f: f64, r: f32, idx: u32) -> Self {
+        Self {
+            key: ((f.to_bits() as u128) << 64) | ((r.to_bits() as u128) << 32) | idx as u128,
+        }
+    }
+    #[inline(always)]
+    fn f(&self) -> f64 {
+        f64::from_bits((self.key >> 64) as u64)
+    }
+    #[cfg(test)]
+    fn r(&self) -> f32 {
+        f32::from_bits((self.key >> 32) as u32)
+    }
+    #[inline(always)]
+    fn idx(&self) -> u32 {
+        self.key as u32
+    }
+    #[inline(always)]
     fn rank(&self) -> u128 {
-        ((self.f.to_bits() as u128) << 64) | ((self.r.to_bits() as u128) << 32) | self.idx as u128
+        self.key
     }
 }
 
-impl PartialEq for OpenEntry {
-    fn eq(&self, o: &Self) -> bool {
-        self.cmp(o) == Ordering::Equal
-    }
-}
-impl Eq for OpenEntry {}
 impl PartialOrd for OpenEntry {
     fn partial_cmp(&self, o: &Self) -> Option<Ordering> {
         Some(self.cmp(o))
@@ -295,7 +310,7 @@ impl Ord for OpenEntry {
     /// among equal `f` the lower risk-cost first (lines 6-7); then the lower index, so that
     /// the order is total and runs are reproducible.
     fn cmp(&self, o: &Self) -> Ordering {
-        o.rank().cmp(&self.rank())
+        o.key.cmp(&self.key)
     }
 }
 
@@ -387,8 +402,10 @@ impl BucketQueue {
 
     #[inline]
     fn bucket(&self, f: f64) -> u64 {
-        // Saturating float-to-int conversion; `f` is never negative.
-        (f * self.inv_delta) as u64
+        // Saturating float-to-int conversion (monotone, which is all the queue needs); `f` is
+        // never negative. Through `i64`: one instruction and a clamp, where `u64` needs a
+        // branchy sequence on x86-64.
+        (f * self.inv_delta) as i64 as u64
     }
 
     fn capacity(&self) -> usize {
@@ -414,7 +431,7 @@ impl BucketQueue {
                 // Only overflow entries are left (or nothing): jump to the first of them.
                 match self.far.peek() {
                     None => return false,
-                    Some(e) => self.cur = self.bucket(e.f),
+                    Some(e) => self.cur = self.bucket(e.f()),
                 }
             } else {
                 self.cur += 1;
@@ -428,7 +445,7 @@ impl BucketQueue {
             while self
                 .far
                 .peek()
-                .is_some_and(|e| self.bucket(e.f) <= self.cur)
+                .is_some_and(|e| self.bucket(e.f()) <= self.cur)
             {
                 if let Some(e) = self.far.pop() {
                     self.now.push(e);
@@ -444,9 +461,9 @@ impl BucketQueue {
 }
 
 impl OpenSet for BucketQueue {
-    #[inline]
+    #[inline(always)]
     fn push(&mut self, e: OpenEntry) {
-        let b = self.bucket(e.f);
+        let b = self.bucket(e.f());
         if !self.started {
             self.started = true;
             self.cur = b;
@@ -724,6 +741,24 @@ impl FastDiv {
     }
 }
 
+/// The eight moves `(dx, dy)` in the order the interior scan numbers them.
+const DIRS: [(isize, isize); 8] = [
+    (1, 0),
+    (-1, 0),
+    (0, 1),
+    (1, 1),
+    (-1, 1),
+    (0, -1),
+    (1, -1),
+    (-1, -1),
+];
+
+/// The three cells of a row centred on index `c` (`c >= 1`, `c + 1 < s.len()`).
+#[inline(always)]
+fn row3<T>(s: &[T], c: usize) -> &[T; 3] {
+    s[c - 1..c + 2].try_into().unwrap()
+}
+
 /// Alg. 1 over the grid graph; returns the number of expanded cells when the goal is closed.
 /// `edge(r_a, r_b, dist)` is the motion cost of a move and `heur(r_n, dist_to_goal)` the
 /// weighted heuristic `k h`; `h(goal) = 0`. `nodes[i].stamp == open_stamp` marks a cell
@@ -753,6 +788,8 @@ fn run<R: Region, Q: OpenSet>(
     let gi = grid.index(goal);
     let values = grid.values();
     let div_w = FastDiv::new(w);
+    // Index offsets of `DIRS`.
+    let offs = DIRS.map(|(dx, dy)| dx + dy * w as isize);
     let h_at = |x: usize, y: usize, r: f64| -> f64 {
         heur(r, cell_distance(x as i64 - gx, y as i64 - gy, cs))
     };
@@ -761,20 +798,20 @@ fn run<R: Region, Q: OpenSet>(
         parent: u32::MAX,
         stamp: open_stamp,
     };
-    open.push(OpenEntry {
-        f: if si == gi {
+    open.push(OpenEntry::new(
+        if si == gi {
             0.0
         } else {
             h_at(start.x as usize, start.y as usize, values[si] as f64)
         },
-        r: values[si],
-        idx: si as u32,
-    });
+        values[si],
+        si as u32,
+    ));
     let mut expanded: u64 = 0;
     let check_every = budget.check_every.max(1);
     let mut until_check = check_every;
     while let Some(e) = open.pop() {
-        let bi = e.idx as usize;
+        let bi = e.idx() as usize;
         if nodes[bi].stamp == closed_stamp {
             continue; // a stale duplicate (lazy deletion)
         }
@@ -819,17 +856,76 @@ fn run<R: Region, Q: OpenSet>(
                             stamp: open_stamp,
                         };
                         let hn = if ni == gi { 0.0 } else { h_at($nx, $ny, rn) };
-                        open.push(OpenEntry {
-                            f: gn + hn,
-                            r: rn32,
-                            idx: ni as u32,
-                        });
+                        open.push(OpenEntry::new(gn + hn, rn32, ni as u32));
                     }
                 }
             }};
         }
-        // Flyable orthogonal neighbours first: they are also the side cells that decide
-        // whether a diagonal move is allowed (no corner cutting).
+        // Interior cells (all eight neighbours inside the map): the moves are tested without
+        // branches and the improving ones collected first, so that the only data-dependent
+        // branches are the loop over the (few) improvements. The order in which one
+        // expansion pushes its successors does not matter: the open set orders by key.
+        if (bx.wrapping_sub(1) < w.saturating_sub(2)) & (by.wrapping_sub(1) < h.saturating_sub(2)) {
+            // `g` of each move (index = bit of `better`); the moves in `DIRS` order.
+            let mut gs = [0.0f64; 8];
+            let mut better = 0u32;
+            {
+                let (vu, vm, vd) = (row3(values, bi - w), row3(values, bi), row3(values, bi + w));
+                let nodes: &[NodeState] = nodes;
+                let (nu, nm, nd) = (row3(nodes, bi - w), row3(nodes, bi), row3(nodes, bi + w));
+                // Flyable orthogonal neighbours; they are also the side cells that decide
+                // whether a diagonal move is allowed (no corner cutting).
+                let fe = vm[2] < NO_FLY;
+                let fw = vm[0] < NO_FLY;
+                let fs = vd[1] < NO_FLY;
+                let fnn = vu[1] < NO_FLY;
+                macro_rules! consider {
+                    ($j:literal, $ok:expr, $st:expr, $rn:expr, $d:expr) => {{
+                        let st: NodeState = $st;
+                        let gn = gb + edge(rb, $rn as f64, $d);
+                        // As in `relax!` below, without branches.
+                        let b = $ok
+                            & ((st.stamp < open_stamp) | ((st.stamp == open_stamp) & (gn < st.g)));
+                        gs[$j] = gn;
+                        better |= (b as u32) << $j;
+                    }};
+                }
+                consider!(0, fe, nm[2], vm[2], d_orth);
+                consider!(1, fw, nm[0], vm[0], d_orth);
+                consider!(2, fs, nd[1], vd[1], d_orth);
+                consider!(3, fs & fe & (vd[2] < NO_FLY), nd[2], vd[2], d_diag);
+                consider!(4, fs & fw & (vd[0] < NO_FLY), nd[0], vd[0], d_diag);
+                consider!(5, fnn, nu[1], vu[1], d_orth);
+                consider!(6, fnn & fe & (vu[2] < NO_FLY), nu[2], vu[2], d_diag);
+                consider!(7, fnn & fw & (vu[0] < NO_FLY), nu[0], vu[0], d_diag);
+            }
+            while better != 0 {
+                let j = better.trailing_zeros() as usize & 7;
+                better &= better - 1;
+                let (dx, dy) = DIRS[j];
+                let nx = bx.wrapping_add_signed(dx);
+                let ny = by.wrapping_add_signed(dy);
+                let ni = bi.wrapping_add_signed(offs[j]);
+                if region.allows(nx as u32, ny as u32) {
+                    let gn = gs[j];
+                    let rn32 = values[ni];
+                    nodes[ni] = NodeState {
+                        g: gn,
+                        parent: bi as u32,
+                        stamp: open_stamp,
+                    };
+                    let hn = if ni == gi {
+                        0.0
+                    } else {
+                        h_at(nx, ny, rn32 as f64)
+                    };
+                    open.push(OpenEntry::new(gn + hn, rn32, ni as u32));
+                }
+            }
+            continue;
+        }
+        // Border cells. Flyable orthogonal neighbours first: they are also the side cells
+        // that decide whether a diagonal move is allowed (no corner cutting).
         let fe = bx + 1 < w && values[bi + 1] < NO_FLY;
         let fw = bx > 0 && values[bi - 1] < NO_FLY;
         let fs = by + 1 < h && values[bi + w] < NO_FLY;
@@ -928,18 +1024,18 @@ mod tests {
                     } else {
                         (rng.range_f64(0.0, 200.0) * 4.0).floor() / 4.0
                     };
-                    let e = OpenEntry {
+                    let e = OpenEntry::new(
                         f,
-                        r: [0.1f32, 0.5, 0.9][rng.below(3) as usize],
-                        idx: rng.below(64) as u32,
-                    };
+                        [0.1f32, 0.5, 0.9][rng.below(3) as usize],
+                        rng.below(64) as u32,
+                    );
                     bq.push(e);
                     bh.push(e);
                 } else {
                     let (a, b) = (bq.pop(), bh.pop());
                     assert_eq!(a.map(|e| e.rank()), b.map(|e| e.rank()), "trial {trial}");
                     if let Some(e) = a {
-                        last = e.f;
+                        last = e.f();
                     }
                 }
             }
@@ -976,7 +1072,7 @@ mod tests {
 
     #[test]
     fn ties_pop_lower_risk_first() {
-        let e = |f: f64, r: f32, idx: u32| OpenEntry { f, r, idx };
+        let e = OpenEntry::new;
         let mut bq = BucketQueue::default();
         bq.reset(1.0);
         let mut bh = BinaryHeap::new();
@@ -991,7 +1087,7 @@ mod tests {
         }
         for want in [(1.5, 0.9, 4), (2.0, 0.2, 3), (2.0, 0.2, 9), (2.0, 0.7, 1)] {
             for got in [bq.pop().unwrap(), bh.pop().unwrap()] {
-                assert_eq!((got.f, got.r, got.idx), want);
+                assert_eq!((got.f(), got.r(), got.idx()), want);
             }
         }
     }
