@@ -1071,6 +1071,72 @@ mod tests {
     }
 
     #[test]
+    fn interior_scan_matches_the_border_code() {
+        // The same map inside a one-cell no-fly frame: every former border cell is now
+        // interior (branch-free scan) instead of going through the per-move border code. Cell
+        // indices keep their order, so the Alg. 1 order, and with it the path and the number
+        // of expansions, must be the same.
+        let mut rng = SplitMix64::new(17);
+        let mut a = Searcher::new();
+        let mut b = Searcher::new();
+        for _ in 0..300 {
+            let (g, s, t) = random_case(&mut rng);
+            let (w, h) = (g.width(), g.height());
+            let mut v = vec![NO_FLY; ((w + 2) * (h + 2)) as usize];
+            for y in 0..h {
+                for x in 0..w {
+                    v[((y + 1) * (w + 2) + x + 1) as usize] = g.risk(Cell::new(x, y)) as f32;
+                }
+            }
+            let framed = RiskGrid::new(w + 2, h + 2, g.cell_size_m(), 0.01, v).unwrap();
+            assert_eq!(framed.min_flyable_risk(), g.min_flyable_risk());
+            let shift = |c: Cell| Cell::new(c.x + 1, c.y + 1);
+            let win = Window {
+                x0: 0,
+                y0: 0,
+                x1: w / 2,
+                y1: h - 1,
+            };
+            let win2 = Window {
+                x0: 1,
+                y0: 1,
+                x1: w / 2 + 1,
+                y1: h,
+            };
+            for o in [
+                PlanOptions::riskastar(0.0),
+                PlanOptions::riskastar(1.0),
+                PlanOptions::riskastar(3.0),
+                PlanOptions::astar(),
+                PlanOptions::rastar(),
+            ] {
+                let bu = Budget::unlimited();
+                let p = a.search(&g, s, t, &o, &Everywhere, &bu);
+                let q = b.search(&framed, shift(s), shift(t), &o, &Everywhere, &bu);
+                let p2 = a.search(&g, s, t, &o, &win, &bu);
+                let q2 = b.search(&framed, shift(s), shift(t), &o, &win2, &bu);
+                for (p, q) in [(p, q), (p2, q2)] {
+                    match (p, q) {
+                        (Ok(p), Ok(q)) => {
+                            let moved: Vec<Cell> = p.cells.iter().map(|&c| shift(c)).collect();
+                            assert_eq!(moved, q.cells, "{o:?}");
+                            assert_eq!(p.expanded, q.expanded, "{o:?}");
+                            assert_eq!(p.cost.to_bits(), q.cost.to_bits(), "{o:?}");
+                        }
+                        (
+                            Err(PlanError::NoPath { expanded: e1, .. }),
+                            Err(PlanError::NoPath { expanded: e2, .. }),
+                        ) => {
+                            assert_eq!(e1, e2, "{o:?}");
+                        }
+                        (p, q) => panic!("{o:?}: {p:?} vs {q:?}"),
+                    }
+                }
+            }
+        }
+    }
+
+    #[test]
     fn ties_pop_lower_risk_first() {
         let e = OpenEntry::new;
         let mut bq = BucketQueue::default();
