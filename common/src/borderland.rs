@@ -186,8 +186,13 @@ pub fn repair(
 
     // Check (lines 2-7): affected segments and the M_diff cells each touches.
     let mut touched_diff: Vec<Vec<u32>> = vec![Vec::new(); pts.len() - 1];
-    if !diff.is_empty() {
+    if let Some(bb) = diff.bbox().filter(|_| !diff.is_empty()) {
         for (i, s) in pts.windows(2).enumerate() {
+            // M_diff = 1 only inside the box of its rectangles: a segment whose cells (within
+            // a cell of its ends' cells) all lie outside it touches none, and is not walked.
+            if !may_reach_box(grid, s[0], s[1], bb) {
+                continue;
+            }
             los::for_each_touched_cell(grid, s[0], s[1], |c| {
                 if diff.contains(c) {
                     touched_diff[i].push(idx(c) as u32);
@@ -821,6 +826,25 @@ fn search_border_land(
     take(res, report)
 }
 
+/// Whether a cell that the segment `p -> q` touches may lie in the cell box `(x0, y0, x1, y1)`
+/// (inclusive). The segment lies in the box of its ends, and a touched cell is at most one
+/// cell beyond their cells (a touch within `TOUCH_EPS` of a cell's side); two cells are
+/// allowed. Ends off the map: `true` (let the walk decide).
+fn may_reach_box(grid: &RiskGrid, p: Point, q: Point, bb: (u32, u32, u32, u32)) -> bool {
+    let (Some(a), Some(b)) = (grid.cell_at(p), grid.cell_at(q)) else {
+        return true;
+    };
+    let (x0, x1) = (
+        a.x.min(b.x).saturating_sub(2),
+        a.x.max(b.x).saturating_add(2),
+    );
+    let (y0, y1) = (
+        a.y.min(b.y).saturating_sub(2),
+        a.y.max(b.y).saturating_add(2),
+    );
+    x0 <= bb.2 && bb.0 <= x1 && y0 <= bb.3 && bb.1 <= y1
+}
+
 /// The larger side, in cells, of the bounding box of `cells`.
 fn area_extent(grid: &RiskGrid, cells: &[u32]) -> u32 {
     let w = grid.width() as usize;
@@ -850,4 +874,54 @@ fn densify(points: &[Point], step: f64) -> Vec<Point> {
         out.push(l);
     }
     out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::rng::SplitMix64;
+
+    /// The box test never skips a segment that touches a cell of the box.
+    #[test]
+    fn the_box_prefilter_never_skips_a_segment_that_touches_the_box() {
+        let grid = RiskGrid::uniform(40, 30, 5.0, 0.2).unwrap();
+        let mut rng = SplitMix64::new(3);
+        let (mut inside, mut skipped) = (0, 0);
+        for _ in 0..50_000 {
+            let p = Point::new(rng.range_f64(0.0, 200.0), rng.range_f64(0.0, 150.0));
+            // A box of up to 4 x 4 cells near the segment's start.
+            let pc = grid.cell_at(p).unwrap();
+            let mut near = |c: u32, n: u32| {
+                (c as i64 + rng.below(11) as i64 - 5).clamp(0, n as i64 - 1) as u32
+            };
+            let (x0, y0) = (near(pc.x, 40), near(pc.y, 30));
+            let bb = (
+                x0,
+                y0,
+                (x0 + rng.below(4) as u32).min(39),
+                (y0 + rng.below(4) as u32).min(29),
+            );
+            // Short segments as Borderland walks them, some ending on cell sides.
+            let mut q = Point::new(
+                p.x_m + rng.range_f64(-6.0, 6.0),
+                p.y_m + rng.range_f64(-6.0, 6.0),
+            );
+            if rng.below(3) == 0 {
+                q = Point::new((q.x_m / 5.0).round() * 5.0, (q.y_m / 5.0).round() * 5.0);
+            }
+            let mut touches = false;
+            los::for_each_touched_cell(&grid, p, q, |c| {
+                touches |= c.x >= bb.0 && c.x <= bb.2 && c.y >= bb.1 && c.y <= bb.3;
+                true
+            });
+            let may = may_reach_box(&grid, p, q, bb);
+            assert!(may || !touches, "{p:?} -> {q:?} touches {bb:?}");
+            inside += touches as usize;
+            skipped += !may as usize;
+        }
+        assert!(
+            inside > 1000 && skipped > 1000,
+            "{inside} touching, {skipped} skipped"
+        );
+    }
 }

@@ -408,8 +408,8 @@ impl RiskGrid {
         if u < 0.0 || v < 0.0 || u > self.width as f64 || v > self.height as f64 {
             return None;
         }
-        let cx = (u.floor() as i64).min(self.width as i64 - 1);
-        let row_from_bottom = (v.floor() as i64).min(self.height as i64 - 1);
+        let cx = floor_i64(u).min(self.width as i64 - 1);
+        let row_from_bottom = floor_i64(v).min(self.height as i64 - 1);
         let cy = self.height as i64 - 1 - row_from_bottom;
         Some(Cell::new(cx as u32, cy as u32))
     }
@@ -425,9 +425,62 @@ impl RiskGrid {
     }
 }
 
+/// `x.floor() as i64` for every `f64` (NaN gives 0, values beyond `i64` saturate), without
+/// the call to a software `floor` that the baseline x86-64 target makes (no SSE4.1): cell
+/// lookups and segment walks do this for every point they look at.
+#[inline]
+pub fn floor_i64(x: f64) -> i64 {
+    let t = x as i64; // towards zero, saturating, NaN -> 0
+    if (t as f64) > x {
+        t.saturating_sub(1)
+    } else {
+        t
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn floor_i64_is_floor_as_i64() {
+        let mut special = vec![
+            0.0,
+            -0.0,
+            0.5,
+            -0.5,
+            1.0,
+            -1.0,
+            -1.0 - f64::EPSILON,
+            1e-300,
+            -1e-300,
+            4503599627370495.5,
+            -4503599627370495.5,
+            9007199254740993.0,
+            9.223372036854775e18,
+            -9.223372036854775e18,
+            9.3e18,
+            -9.3e18,
+            f64::MAX,
+            f64::MIN,
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+            f64::NAN,
+            f64::MIN_POSITIVE,
+        ];
+        let mut rng = crate::rng::SplitMix64::new(5);
+        for _ in 0..200_000 {
+            special.push(f64::from_bits(rng.next_u64()));
+            special.push(rng.range_f64(-1e4, 1e4));
+            special.push(
+                (rng.range_f64(-400.0, 400.0)).round()
+                    + [0.0, 1e-9, -1e-9][(rng.below(3)) as usize],
+            );
+        }
+        for x in special {
+            assert_eq!(floor_i64(x), x.floor() as i64, "{x:e}");
+        }
+    }
 
     #[test]
     fn world_frame_origin_is_south_west() {

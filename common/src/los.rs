@@ -12,7 +12,7 @@
 //! The paper's own version, sampling at a step comparable to the resolution, is
 //! [`sampled_cost`].
 
-use crate::grid::{Cell, Point, RiskGrid};
+use crate::grid::{Cell, Point, RiskGrid, floor_i64};
 
 /// Tolerance, in cells, for "touches": a segment passing within this distance of a cell's
 /// boundary counts as touching the cell.
@@ -47,14 +47,13 @@ pub fn for_each_touched_cell(
     }
     let du = u1 - u0;
     let dw = w1 - w0;
-    let c_first = (u0.min(u1) - TOUCH_EPS).floor() as i64;
-    let c_last = (u0.max(u1) + TOUCH_EPS).floor() as i64;
-    let cols: Box<dyn Iterator<Item = i64>> = if du >= 0.0 {
-        Box::new(c_first..=c_last)
-    } else {
-        Box::new((c_first..=c_last).rev())
-    };
-    for c in cols {
+    let c_first = floor_i64(u0.min(u1) - TOUCH_EPS);
+    let c_last = floor_i64(u0.max(u1) + TOUCH_EPS);
+    // Columns (and rows below) in the segment's direction, counted without a boxed iterator:
+    // this runs for every segment a check or a walk looks at.
+    let n_cols = (c_last - c_first + 1).max(0);
+    for k in 0..n_cols {
+        let c = if du >= 0.0 { c_first + k } else { c_last - k };
         if c < 0 || c >= grid.width() as i64 {
             // Only reachable through the tolerance at the map's own edge: nothing there.
             continue;
@@ -72,14 +71,11 @@ pub fn for_each_touched_cell(
         }
         let wa = w0 + dw * t0;
         let wb = w0 + dw * t1;
-        let r_first = (wa.min(wb) - TOUCH_EPS).floor() as i64;
-        let r_last = (wa.max(wb) + TOUCH_EPS).floor() as i64;
-        let rows: Box<dyn Iterator<Item = i64>> = if dw >= 0.0 {
-            Box::new(r_first..=r_last)
-        } else {
-            Box::new((r_first..=r_last).rev())
-        };
-        for r in rows {
+        let r_first = floor_i64(wa.min(wb) - TOUCH_EPS);
+        let r_last = floor_i64(wa.max(wb) + TOUCH_EPS);
+        let n_rows = (r_last - r_first + 1).max(0);
+        for k in 0..n_rows {
+            let r = if dw >= 0.0 { r_first + k } else { r_last - k };
             if r < 0 || r >= grid.height() as i64 {
                 continue;
             }
@@ -195,8 +191,8 @@ pub fn exact_cost(grid: &RiskGrid, p: Point, q: Point) -> Option<f64> {
     while t < 1.0 {
         let tn = next_t(u0, du, t).min(next_t(w0, dw, t)).min(1.0);
         let tm = 0.5 * (t + tn);
-        let cu = ((u0 + du * tm).floor() as i64).clamp(0, w - 1);
-        let cw = ((w0 + dw * tm).floor() as i64).clamp(0, h - 1);
+        let cu = floor_i64(u0 + du * tm).clamp(0, w - 1);
+        let cw = floor_i64(w0 + dw * tm).clamp(0, h - 1);
         total += grid.risk(Cell::new(cu as u32, cw as u32)) * (tn - t) * len;
         t = tn;
     }

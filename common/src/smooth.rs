@@ -491,16 +491,93 @@ impl Trajectory {
     /// that samples the curve at that step steers along) touches no no-fly cell. A chord
     /// lies up to `step^2 / (8 r)` inside an arc, so an arc that grazes the corner of a no-fly
     /// cell can be clear while its chords cut the corner.
+    ///
+    /// Same answer as walking every chord ([`crate::los::segment_is_clear`]), with less work:
+    /// - each leg is cut into pieces of one cell of arc length; every point of a piece, and
+    ///   every chord from a sample on it, lies within that length plus the step of the
+    ///   piece's first point. Where every cell of that square (and one more round it) is on
+    ///   the map and flyable, those chords are clear, and their samples are not computed;
+    /// - a chord no longer than half a cell only touches cells of the 3 x 3 block around the
+    ///   cell of its start: where that block holds no no-fly cell and no map edge the chord
+    ///   is clear without walking it.
     pub fn is_clear_as_flown(&self, grid: &RiskGrid, step_m: f64) -> bool {
-        let pts: Vec<Point> = self
-            .sample(step_m)
-            .iter()
-            .map(|q| Point::new(q.x_m, q.y_m))
-            .collect();
-        !pts.is_empty()
-            && pts
-                .windows(2)
-                .all(|w| crate::los::segment_is_clear(grid, w[0], w[1]))
+        let len = self.length_m;
+        if self.segments.is_empty() || len <= 0.0 {
+            return true; // one sample, no chord
+        }
+        // The step of `sample`.
+        let step = if step_m.is_finite() && step_m > 0.0 {
+            step_m.max(len * 1e-7)
+        } else {
+            len
+        };
+        let cs = grid.cell_size_m();
+        let piece = cs;
+        let reach = piece + step + 1e-6 * cs;
+        let short = 0.5 * cs;
+        let mut block: Option<(Cell, bool)> = None;
+        // A chord from `a` to `b` (the samples' order), walked unless a shortcut applies.
+        let mut chord_clear = |a: Point, b: Point| {
+            if a.dist(b) <= short
+                && let Some(c) = grid.cell_at(a)
+            {
+                let free = match block {
+                    Some((bc, f)) if bc == c => f,
+                    _ => {
+                        let f = !geom::near_no_fly(grid, c);
+                        block = Some((c, f));
+                        f
+                    }
+                };
+                if free {
+                    return true;
+                }
+            }
+            crate::los::segment_is_clear(grid, a, b)
+        };
+        // The previous sample, when the chord from it still has to be checked.
+        let mut open: Option<Point> = None;
+        let mut seg_start = 0.0;
+        let mut k = 0usize;
+        for seg in &self.segments {
+            let l = seg.length();
+            let sampler = crate::dubins::Sampler::new(seg);
+            let mut far: Option<(usize, bool)> = None;
+            loop {
+                // The samples of `sample`, in its order.
+                let s = k as f64 * step;
+                if s >= len || s > seg_start + l {
+                    break;
+                }
+                let t = s - seg_start;
+                k += 1;
+                let pi = (t.max(0.0) / piece) as usize;
+                let is_far = match far {
+                    Some((fp, f)) if fp == pi => f,
+                    _ => {
+                        let p0 = sampler.sample((pi as f64 * piece).min(l)).point();
+                        let f = square_is_flyable(grid, p0, reach);
+                        far = Some((pi, f));
+                        f
+                    }
+                };
+                if is_far && open.is_none() {
+                    continue;
+                }
+                let p = sampler.sample(t).point();
+                if let Some(a) = open
+                    && !chord_clear(a, p)
+                {
+                    return false;
+                }
+                open = (!is_far).then_some(p);
+            }
+            seg_start += l;
+        }
+        match open {
+            Some(a) => chord_clear(a, self.end_pose().point()),
+            None => true,
+        }
     }
 
     /// Whether the curve from `s_m` metres on touches no no-fly cell and stays on the map
@@ -525,6 +602,30 @@ impl Trajectory {
     pub fn risk_integral(&self, grid: &RiskGrid) -> Option<f64> {
         self.segments.iter().map(|s| leg_cost(grid, s)).sum()
     }
+}
+
+/// Whether every cell that a point within `r` metres (per axis) of `p` can touch, and one
+/// more cell round them, is on the map and flyable.
+fn square_is_flyable(grid: &RiskGrid, p: Point, r: f64) -> bool {
+    let cs = grid.cell_size_m();
+    let h = grid.height() as f64;
+    let (u0, u1) = ((p.x_m - r) / cs, (p.x_m + r) / cs);
+    let (w0, w1) = (h - (p.y_m + r) / cs, h - (p.y_m - r) / cs);
+    if !(u0.is_finite() && u1.is_finite() && w0.is_finite() && w1.is_finite()) {
+        return false;
+    }
+    let (c0, c1) = (
+        crate::grid::floor_i64(u0) - 1,
+        crate::grid::floor_i64(u1) + 1,
+    );
+    let (r0, r1) = (
+        crate::grid::floor_i64(w0) - 1,
+        crate::grid::floor_i64(w1) + 1,
+    );
+    if c0 < 0 || r0 < 0 || c1 >= grid.width() as i64 || r1 >= grid.height() as i64 {
+        return false;
+    }
+    (r0..=r1).all(|y| (c0..=c1).all(|x| !grid.is_no_fly(Cell::new(x as u32, y as u32))))
 }
 
 fn leg_cost(grid: &RiskGrid, path: &DubinsPath) -> Option<f64> {
@@ -1503,6 +1604,63 @@ mod tests {
                     .fold(f64::INFINITY, f64::min)
             })
             .fold(0.0, f64::max)
+    }
+
+    /// Every chord between samples walked, the plain way.
+    fn as_flown_every_chord(t: &Trajectory, grid: &RiskGrid, step: f64) -> bool {
+        let pts: Vec<Point> = t.sample(step).iter().map(|q| q.point()).collect();
+        !pts.is_empty()
+            && pts
+                .windows(2)
+                .all(|w| crate::los::segment_is_clear(grid, w[0], w[1]))
+    }
+
+    #[test]
+    fn the_as_flown_check_with_block_shortcuts_equals_walking_every_chord() {
+        let mut rng = SplitMix64::new(23);
+        let (mut clear, mut blocked, mut tried) = (0, 0, 0);
+        while tried < 300 {
+            let grid = RiskGrid::uniform(60, 60, 5.0, 0.2).unwrap();
+            let n = 3 + rng.below(6) as usize;
+            let points: Vec<Point> = (0..n)
+                .map(|_| Point::new(rng.range_f64(4.0, 296.0), rng.range_f64(4.0, 296.0)))
+                .collect();
+            let r = rng.range_f64(2.0, 30.0);
+            let tuning = SmoothTuning {
+                max_deviation_m: Some(f64::MAX),
+                ..SmoothTuning::default()
+            };
+            let Ok(t) = smooth_path_with(&grid, &points, &SmoothOptions::new(r, r), &tuning) else {
+                continue;
+            };
+            tried += 1;
+            // No-fly cells next to the curve (some under it, most beside it) and at the edge.
+            let mut g = grid.clone();
+            let samples = t.sample(1.0);
+            for _ in 0..rng.below(12) {
+                let q = samples[rng.below(samples.len() as u64) as usize].point();
+                let off = Point::new(
+                    q.x_m + rng.range_f64(-8.0, 8.0),
+                    q.y_m + rng.range_f64(-8.0, 8.0),
+                );
+                if let Some(c) = g.cell_at(off) {
+                    g.set(c, 1.0).unwrap();
+                }
+            }
+            for step in [FLIGHT_SAMPLE_STEP_M, 0.05, 2.4, 2.6, 7.0] {
+                let fast = t.is_clear_as_flown(&g, step);
+                assert_eq!(fast, as_flown_every_chord(&t, &g, step), "step {step}");
+                if fast {
+                    clear += 1;
+                } else {
+                    blocked += 1;
+                }
+            }
+        }
+        assert!(
+            clear > 100 && blocked > 100,
+            "{clear} clear, {blocked} blocked"
+        );
     }
 
     #[test]

@@ -1114,6 +1114,16 @@ fn offline_fleet(
     let ups = fleet.on_map_change(map1, diff, &clock);
     let fleet_ms = ms(t.elapsed());
     let r2 = rss_bytes();
+    // `SERVICE_BENCH_DUMP=FILE`: the updates as JSON (repair times zeroed), so that two
+    // builds can be compared for the same results.
+    if let Some(f) = std::env::var_os("SERVICE_BENCH_DUMP") {
+        let mut ups = ups.clone();
+        for u in &mut ups {
+            u.path.metrics.plan_time_ms = 0.0;
+        }
+        std::fs::write(&f, serde_json::to_vec(&ups)?)
+            .with_context(|| format!("writing {}", f.to_string_lossy()))?;
+    }
     let out = Offline {
         fleet_ms,
         fleet_updates: ups.len(),

@@ -134,8 +134,8 @@ pub(crate) fn no_fly_at(grid: &RiskGrid, p: Point) -> Result<Option<Cell>, ()> {
 /// The cell whose open square contains `p` (clamped to the map).
 fn cell_of(grid: &RiskGrid, p: Point) -> Cell {
     let (u, w) = to_uw(grid, p);
-    let cx = (u.floor() as i64).clamp(0, grid.width() as i64 - 1);
-    let cy = (w.floor() as i64).clamp(0, grid.height() as i64 - 1);
+    let cx = crate::grid::floor_i64(u).clamp(0, grid.width() as i64 - 1);
+    let cy = crate::grid::floor_i64(w).clamp(0, grid.height() as i64 - 1);
     Cell::new(cx as u32, cy as u32)
 }
 
@@ -357,7 +357,7 @@ pub(crate) fn max_dist_to_segment(piece: &Piece, a: Point, b: Point) -> f64 {
 }
 
 /// Whether a no-fly cell or the map's edge lies in the 3 x 3 block around `c`.
-fn near_no_fly(grid: &RiskGrid, c: Cell) -> bool {
+pub(crate) fn near_no_fly(grid: &RiskGrid, c: Cell) -> bool {
     let (x, y) = (c.x as i64, c.y as i64);
     (-1..=1).any(|dy| (-1..=1).any(|dx| !grid.is_flyable_xy(x + dx, y + dy)))
 }
