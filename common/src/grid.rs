@@ -471,6 +471,7 @@ mod tests {
             -1.0 + f64::EPSILON,
         ];
         for _ in 0..100_000 {
+            xs.push(f64::from_bits(rng.next_u64()));
             xs.push(rng.range_f64(-5000.0, 5000.0));
             xs.push((rng.below(20_000) as f64 - 10_000.0) * 0.25);
         }
