@@ -131,9 +131,9 @@ struct Entry {
 impl Entry {
     /// The total order of the queue: `k1`, then `k2`, then the cell index (determinism).
     #[inline]
-    fn rank(&self) -> (u64, u64, u32) {
+    fn rank(&self) -> (u128, u32) {
         let (a, b) = self.key.bits();
-        (a, b, self.idx)
+        (((a as u128) << 64) | b as u128, self.idx)
     }
 }
 impl PartialEq for Entry {
@@ -208,8 +208,9 @@ impl KeyQueue {
 
     #[inline]
     fn bucket(&self, k1: f64) -> u64 {
-        // Saturating conversion; `k1` is never negative.
-        (k1 * self.inv_delta) as u64
+        // Saturating conversion; `k1` is never negative. Through `i64`: one instruction and a
+        // clamp instead of the branchy `u64` sequence, and still monotone.
+        (k1 * self.inv_delta) as i64 as u64
     }
 
     fn clear(&mut self) {
