@@ -16,7 +16,7 @@
 use std::hint::black_box;
 use std::time::{Duration, Instant};
 
-use common::grid::{Cell, RiskGrid};
+use common::grid::{Cell, Point, RiskGrid};
 use common::postopt::{LosCost, post_optimize, post_optimize_with_clearance};
 use common::riskmodel::city::{CityParams, builtin_city};
 use common::rng::SplitMix64;
@@ -239,6 +239,19 @@ fn random_queries(grid: &RiskGrid, n: usize, seed: u64) -> Vec<Query> {
 }
 
 /// Best-of-`reps` wall time of `f`.
+/// The waypoints of the riskA* (k = 1) grid paths of `qs` (queries without a path left out),
+/// the inputs of the post-optimization parts.
+fn grid_paths(s: &mut Searcher, g: &RiskGrid, qs: &[Query]) -> Vec<Vec<Point>> {
+    let o = PlanOptions::riskastar(1.0);
+    qs.iter()
+        .filter_map(|&q| {
+            s.search(g, q.0, q.1, &o, &Everywhere, &Budget::unlimited())
+                .ok()
+        })
+        .map(|p| p.waypoints(g))
+        .collect()
+}
+
 fn best_of(reps: usize, mut f: impl FnMut()) -> Duration {
     (0..reps)
         .map(|_| {
@@ -500,20 +513,22 @@ fn main() {
         }
     }
 
+    // The instances of the two post-optimization parts.
+    let po_sets: Vec<(&str, &RiskGrid, &[Query])> = vec![
+        ("Paris_1_256", &paris, &pq),
+        ("random 512x512", &g512, &q512),
+        ("random 339x131 (grid 0)", &g339[0].0, &g339[0].1),
+        ("built-in city 339x131", &city, &qcity),
+        ("random 1000x1000", &g1k, &q1k),
+    ];
+
     // k = 0.75 (the paper's default) for reference, and post-optimization cost.
     if on("post") {
         println!(
             "\n| instance | riskA* k=0.75 ms/query | k=1 ms/query | post-opt ms/path | post-opt / search (k=1) |"
         );
         println!("|---|---:|---:|---:|---:|");
-        let sets: Vec<(&str, &RiskGrid, &[Query])> = vec![
-            ("Paris_1_256", &paris, &pq),
-            ("random 512x512", &g512, &q512),
-            ("random 339x131 (grid 0)", &g339[0].0, &g339[0].1),
-            ("built-in city 339x131", &city, &qcity),
-            ("random 1000x1000", &g1k, &q1k),
-        ];
-        for (name, g, qs) in sets {
+        for &(name, g, qs) in &po_sets {
             let mut s = Searcher::new();
             let per_query = |s: &mut Searcher, k: f64| -> Duration {
                 qs.iter()
@@ -526,15 +541,7 @@ fn main() {
             };
             let t075 = per_query(&mut s, 0.75);
             let t1 = per_query(&mut s, 1.0);
-            let wps: Vec<_> = qs
-                .iter()
-                .filter_map(|&q| {
-                    let o = PlanOptions::riskastar(1.0);
-                    s.search(g, q.0, q.1, &o, &Everywhere, &Budget::unlimited())
-                        .ok()
-                })
-                .map(|p| p.waypoints(g))
-                .collect();
+            let wps = grid_paths(&mut s, g, qs);
             let tpo: Duration = wps
                 .iter()
                 .map(|w| {
@@ -559,24 +566,8 @@ fn main() {
     if on("po") {
         println!("\n| instance | paths | post-opt ms/path (clearance 0) | (clearance 1 m) |");
         println!("|---|---:|---:|---:|");
-        let sets: Vec<(&str, &RiskGrid, &[Query])> = vec![
-            ("Paris_1_256", &paris, &pq),
-            ("random 512x512", &g512, &q512),
-            ("random 339x131 (grid 0)", &g339[0].0, &g339[0].1),
-            ("built-in city 339x131", &city, &qcity),
-            ("random 1000x1000", &g1k, &q1k),
-        ];
-        for (name, g, qs) in sets {
-            let mut s = Searcher::new();
-            let o = PlanOptions::riskastar(1.0);
-            let wps: Vec<_> = qs
-                .iter()
-                .filter_map(|&q| {
-                    s.search(g, q.0, q.1, &o, &Everywhere, &Budget::unlimited())
-                        .ok()
-                })
-                .map(|p| p.waypoints(g))
-                .collect();
+        for &(name, g, qs) in &po_sets {
+            let wps = grid_paths(&mut Searcher::new(), g, qs);
             let time = |c: f64| -> Duration {
                 wps.iter()
                     .map(|w| {

@@ -30,8 +30,14 @@ pub enum LosCost {
 }
 
 fn piece_cost(grid: &RiskGrid, a: Point, b: Point, mode: LosCost) -> Option<f64> {
+    piece_cost_up_to(grid, a, b, mode, f64::INFINITY)
+}
+
+/// [`piece_cost`], except that the exact walk may stop once over `limit`
+/// ([`los::exact_cost_up_to`]): the result is `<= limit` exactly when the full cost is.
+fn piece_cost_up_to(grid: &RiskGrid, a: Point, b: Point, mode: LosCost, limit: f64) -> Option<f64> {
     match mode {
-        LosCost::Exact => los::exact_cost(grid, a, b),
+        LosCost::Exact => los::exact_cost_up_to(grid, a, b, limit),
         LosCost::Sampled => los::sampled_cost(grid, a, b, grid.cell_size_m()),
     }
 }
@@ -108,11 +114,7 @@ fn post_optimize_points_with(
         let limit = seg_cost + 1e-9 * seg_cost.max(1.0);
         // The cost test first: it rejects most probes, and (exact cost) within a few cells,
         // before the safety walks run; both must pass, so the order changes no decision.
-        let cheap_enough = match mode {
-            LosCost::Exact => los::exact_cost_up_to(grid, a, b, limit),
-            LosCost::Sampled => los::sampled_cost(grid, a, b, grid.cell_size_m()),
-        }
-        .is_some_and(|c| c <= limit);
+        let cheap_enough = piece_cost_up_to(grid, a, b, mode, limit).is_some_and(|c| c <= limit);
         let accepted = cheap_enough && los::segment_keeps_clearance(grid, a, b, clearance_m);
         if accepted {
             // Replace pts[j+1..k] by points interpolated along a -> b.

@@ -836,28 +836,38 @@ fn run<R: Region, Q: OpenSet>(
         let bx = bi - by * w;
         let gb = nodes[bi].g;
         let rb = values[bi] as f64;
+        // Whether a move reaching a cell in state `st` with `g = gn` improves it: not seen in
+        // this search (older stamps are smaller), or open with a worse g; closed cells are
+        // never reopened (Alg. 1 line 13). Non-short-circuit operators: one branch instead
+        // of three hard-to-predict ones (none in the interior scan).
+        let improves = |st: NodeState, gn: f64| -> bool {
+            (st.stamp < open_stamp) | ((st.stamp == open_stamp) & (gn < st.g))
+        };
+        // Opens (or reopens with a better g) cell `ni` = (`nx`, `ny`) reached from `bi`.
+        macro_rules! open_cell {
+            ($ni:expr, $nx:expr, $ny:expr, $gn:expr, $rn32:expr) => {{
+                let (ni, gn, rn32): (usize, f64, f32) = ($ni, $gn, $rn32);
+                nodes[ni] = NodeState {
+                    g: gn,
+                    parent: bi as u32,
+                    stamp: open_stamp,
+                };
+                let hn = if ni == gi {
+                    0.0
+                } else {
+                    h_at($nx, $ny, rn32 as f64)
+                };
+                open.push(OpenEntry::new(gn + hn, rn32, ni as u32));
+            }};
+        }
         // Relaxes the move to cell `ni` = (`nx`, `ny`) of length `d` (Alg. 1 lines 13-17).
         macro_rules! relax {
             ($ni:expr, $nx:expr, $ny:expr, $d:expr) => {{
                 let ni: usize = $ni;
-                let st = nodes[ni];
                 let rn32 = values[ni];
-                let rn = rn32 as f64;
-                let gn = gb + edge(rb, rn, $d);
-                // Not seen in this search (older stamps are smaller), or open with a worse g;
-                // closed cells are never reopened (Alg. 1 line 13). Non-short-circuit
-                // operators: one branch instead of three hard-to-predict ones.
-                let better = (st.stamp < open_stamp) | ((st.stamp == open_stamp) & (gn < st.g));
-                if better && region.allows($nx as u32, $ny as u32) {
-                    {
-                        nodes[ni] = NodeState {
-                            g: gn,
-                            parent: bi as u32,
-                            stamp: open_stamp,
-                        };
-                        let hn = if ni == gi { 0.0 } else { h_at($nx, $ny, rn) };
-                        open.push(OpenEntry::new(gn + hn, rn32, ni as u32));
-                    }
+                let gn = gb + edge(rb, rn32 as f64, $d);
+                if improves(nodes[ni], gn) && region.allows($nx as u32, $ny as u32) {
+                    open_cell!(ni, $nx, $ny, gn, rn32);
                 }
             }};
         }
@@ -883,9 +893,7 @@ fn run<R: Region, Q: OpenSet>(
                     ($j:literal, $ok:expr, $st:expr, $rn:expr, $d:expr) => {{
                         let st: NodeState = $st;
                         let gn = gb + edge(rb, $rn as f64, $d);
-                        // As in `relax!` below, without branches.
-                        let b = $ok
-                            & ((st.stamp < open_stamp) | ((st.stamp == open_stamp) & (gn < st.g)));
+                        let b = $ok & improves(st, gn);
                         gs[$j] = gn;
                         better |= (b as u32) << $j;
                     }};
@@ -907,19 +915,7 @@ fn run<R: Region, Q: OpenSet>(
                 let ny = by.wrapping_add_signed(dy);
                 let ni = bi.wrapping_add_signed(offs[j]);
                 if region.allows(nx as u32, ny as u32) {
-                    let gn = gs[j];
-                    let rn32 = values[ni];
-                    nodes[ni] = NodeState {
-                        g: gn,
-                        parent: bi as u32,
-                        stamp: open_stamp,
-                    };
-                    let hn = if ni == gi {
-                        0.0
-                    } else {
-                        h_at(nx, ny, rn32 as f64)
-                    };
-                    open.push(OpenEntry::new(gn + hn, rn32, ni as u32));
+                    open_cell!(ni, nx, ny, gs[j], values[ni]);
                 }
             }
             continue;
