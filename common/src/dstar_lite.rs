@@ -24,30 +24,34 @@
 //! - the start is moved before changed cells are scanned (call `move_start`, then
 //!   `update_cells`; `update_cells` never moves the start).
 //!
-//! **Engine.** Per-cell state (`g`, `rhs`, the risk snapshot and the queue stamp) is one packed
-//! 20-byte record (`repr(packed(4))`: without it the `f64` alignment pads it to 24, and at
-//! 1024^2 the search is bound by memory traffic), so touching a neighbour touches one place; neighbours are enumerated with
+//! **Engine.** Per-cell state (`g`, `rhs`, the risk snapshot and the queue stamp) is one
+//! 24-byte record (8 + 8 + 4 + 4, no padding; at 1024^2 the search is bound by memory
+//! traffic), so touching a neighbour touches one place; neighbours are enumerated with
 //! the move rules resolved once per cell (the four orthogonal flyability flags decide the
 //! diagonals), and cell coordinates come from an exact multiply-shift division. The queue
 //! (`KeyQueue`) is a bucket queue on `k1` with an exact `(k1, k2, index)` order inside the
 //! current bucket, so it pops exactly what a binary heap would (checked by a test). In a
 //! raise (an under-consistent vertex) only the predecessors whose `rhs` came through the
 //! raised vertex are re-derived; the raised vertex's own `rhs` is a minimum over its
-//! successors, none of which changed, so it is not recomputed. A predecessor with
-//! `g <= rhs` is not re-derived at once either: its `rhs` can only rise, so its key
-//! (`min(g, rhs) = g`) does not depend on the new value; its `rhs` is marked unknown (NaN,
-//! which `f64::min` ignores, so its key is computed from `g`) and derived when it is popped,
-//! once, after the raise wave has passed its other successors. Every reader of `rhs` handles
-//! the mark: a lowering sets it only when the new value is below `g` (then it is exact), the
-//! stop test derives the start's, and a changed cell's is re-derived anyway; path extraction
-//! reads `g` only.
+//! successors, none of which changed, so it is not recomputed. Nor are those predecessors
+//! re-derived at once: a predecessor's `rhs` can only rise, so its old value is a lower bound
+//! of the new one, and the queued key computed from it (or from `g`, if lower) is a lower
+//! bound of the new key, which is all D* Lite asks of a queued key. The `rhs` is marked
+//! unknown (stored negated: `-bound`) and derived when the vertex is popped, once, after the
+//! raise wave has passed its other successors, instead of once per raised neighbour it relied
+//! on; if the derived key is higher than the popped one, the vertex is queued again with it.
+//! Every reader of `rhs` handles the mark: keys take `min(g, |rhs|)` (a lower bound); a
+//! lowering sets it only when the new value is below the bound (then it is exact) and
+//! otherwise keeps the bound; a raise skips it (it will be derived from the `g` of that
+//! time); the stop test derives the start's; a changed cell's is re-derived anyway; path
+//! extraction reads `g` only.
 //!
 //! **Memory per UAV.** The search keeps, per map cell: its own snapshot of the risk-cost
 //! (`f32`, 4 B: the map the search believes, so that changes are repaired against the values
 //! it was built on), `g` and `rhs` (`f64`, 8 B each) and a queue stamp (`u32`, 4 B) =
-//! **20 bytes per cell**, plus 24 bytes per queue entry (lazy deletion; the queue holds the
+//! **24 bytes per cell**, plus 24 bytes per queue entry (lazy deletion; the queue holds the
 //! search frontier, typically a few percent of the cells) and the bucket ring's 2048 vector
-//! headers (48 KB). A 1024 x 1024 map: ~21 MB per UAV; 4096 x 4096: ~336 MB per UAV.
+//! headers (48 KB). A 1024 x 1024 map: ~25 MB per UAV; 4096 x 4096: ~400 MB per UAV.
 //! [`DStarLite::memory_bytes`] reports the actual figure; a planner serving many UAVs on large
 //! maps should prefer Borderland (no per-UAV state) or cap the number of D* Lite searches it
 //! keeps.
@@ -265,12 +269,22 @@ impl KeyQueue {
     }
 
     /// The minimum entry, live or stale.
-    #[inline]
+    #[cfg(test)]
     fn peek(&mut self) -> Option<Entry> {
+        self.peek_live(|_| true)
+    }
+
+    /// The minimum entry among those `live` did not reject when their bucket became the
+    /// current one (they may have gone stale since). `live` must reject only entries that
+    /// can never be live again (a superseded stamp): dropping them before the bucket is
+    /// sorted changes nothing but the sort's work, which they would otherwise dominate (in a
+    /// repair about two in three popped entries are stale).
+    #[inline]
+    fn peek_live(&mut self, live: impl Fn(&Entry) -> bool) -> Option<Entry> {
         if !self.low.is_empty() {
-            self.rebase(|_| true);
+            self.rebase(&live);
         }
-        if self.now.is_empty() && !self.advance() {
+        if self.now.is_empty() && !self.advance(&live) {
             return None;
         }
         self.now.last().copied()
@@ -282,10 +296,11 @@ impl KeyQueue {
         self.now.pop();
     }
 
-    /// Moves `cur` to the next bucket holding entries and makes it `now`. Called with `now`
-    /// and `low` empty; false when the queue is empty.
+    /// Moves `cur` to the next bucket holding entries `live` accepts and makes it `now`
+    /// (the rejected ones are dropped). Called with `now` and `low` empty; false when the
+    /// queue is empty.
     #[cold]
-    fn advance(&mut self) -> bool {
+    fn advance(&mut self, live: impl Fn(&Entry) -> bool) -> bool {
         loop {
             if self.in_ring == 0 {
                 match self.far.peek() {
@@ -310,6 +325,7 @@ impl KeyQueue {
                     self.now.push(e);
                 }
             }
+            self.now.retain(&live);
             if !self.now.is_empty() {
                 self.sort_now();
                 return true;
@@ -357,17 +373,33 @@ impl KeyQueue {
     }
 }
 
-/// Search state of one cell. Packed to 20 bytes (4-byte alignment; fields are only ever
-/// copied, never borrowed, which `packed` requires).
+/// Search state of one cell: 24 bytes, no padding.
 #[derive(Debug, Clone, Copy)]
-#[repr(C, packed(4))]
+#[repr(C)]
 struct Node {
     g: f64,
+    /// Exact when not negative; `-bound` while deferred (see [`Node::rhs_unknown`]).
     rhs: f64,
     /// The search's snapshot of the cell's risk-cost.
     risk: f32,
     /// 0: not queued; otherwise the stamp of the cell's live queue entry.
     stamp: u32,
+}
+
+impl Node {
+    /// Whether `rhs` is deferred: then it holds `-bound`, the exact value being unknown but
+    /// at least `bound` (never for the goal, whose `rhs` is 0).
+    #[inline(always)]
+    fn rhs_unknown(&self) -> bool {
+        self.rhs.is_sign_negative()
+    }
+
+    /// `min(g, rhs)`, the key's base, with a deferred `rhs` taken at its bound: a lower bound
+    /// of the exact value, which is all a queued key must be.
+    #[inline(always)]
+    fn key_min(&self) -> f64 {
+        self.g.min(self.rhs.abs())
+    }
 }
 
 /// The allowed moves out of (equivalently, into) one cell: up to 8 neighbours with their
@@ -545,8 +577,7 @@ impl DStarLite {
     /// The key of cell `i` at `(x, y)`.
     #[inline(always)]
     fn key_at(&self, i: usize, x: usize, y: usize) -> Key {
-        let n = &self.nodes[i];
-        let m = n.g.min(n.rhs);
+        let m = self.nodes[i].key_min();
         Key(
             m + self.h_d(x.abs_diff(self.sx), y.abs_diff(self.sy)) + self.km,
             m,
@@ -592,7 +623,11 @@ impl DStarLite {
     /// The live top of the queue (stale entries are dropped on the way).
     #[inline]
     fn top(&mut self) -> Option<Entry> {
-        while let Some(e) = self.queue.peek() {
+        let nodes = &self.nodes;
+        while let Some(e) = self
+            .queue
+            .peek_live(|e| nodes[e.idx as usize].stamp == e.stamp)
+        {
             if self.nodes[e.idx as usize].stamp == e.stamp {
                 return Some(e);
             }
@@ -695,7 +730,7 @@ impl DStarLite {
     fn update_vertex_from(&mut self, i: usize, x: usize, y: usize, m_old: f64) {
         let n = self.nodes[i];
         if n.g != n.rhs {
-            if n.stamp != 0 && n.g.min(n.rhs) == m_old {
+            if n.stamp != 0 && n.key_min() == m_old {
                 return;
             }
             let k = self.key_at(i, x, y);
@@ -781,7 +816,7 @@ impl DStarLite {
             if i != gi {
                 self.nodes[i].rhs = self.best_rhs(i, x, y);
             }
-            self.update_vertex_from(i, x, y, n.g.min(n.rhs));
+            self.update_vertex_from(i, x, y, n.key_min());
         }
         Ok(())
     }
@@ -857,7 +892,7 @@ impl DStarLite {
                 if i != gi {
                     self.nodes[i].rhs = self.best_rhs(i, x, y);
                 }
-                self.update_vertex_from(i, x, y, n.g.min(n.rhs));
+                self.update_vertex_from(i, x, y, n.key_min());
             }
         }
         Ok(())
@@ -881,7 +916,7 @@ impl DStarLite {
         while let Some(top) = self.top() {
             // key(s_start): h(s_start, s_start) = 0. A deferred rhs(s_start) is derived
             // here: the stop test needs it.
-            if self.nodes[si].rhs.is_nan() {
+            if self.nodes[si].rhs_unknown() {
                 let (x, y) = (self.sx, self.sy);
                 self.nodes[si].rhs = self.best_rhs(si, x, y);
                 if self.nodes[si].rhs == self.nodes[si].g {
@@ -922,8 +957,9 @@ impl DStarLite {
             }
             let m = self.moves(u, ux, uy);
             let mut nu = self.nodes[u];
-            if nu.rhs.is_nan() {
-                // Deferred: derive rhs(u) now, from its successors' current g.
+            if nu.rhs_unknown() {
+                // Deferred: derive rhs(u) now, from its successors' current g. Its entry's
+                // key came from a lower bound: if the exact key is higher, re-queue u with it.
                 let mut best = INF;
                 for &(j, _, _, c) in &m.to[..m.n] {
                     let v = c + self.nodes[j].g;
@@ -933,6 +969,11 @@ impl DStarLite {
                 }
                 nu.rhs = best;
                 self.nodes[u].rhs = best;
+                let k_exact = self.key_at(u, ux, uy);
+                if top.key.lt(&k_exact) {
+                    self.push(u, k_exact);
+                    continue;
+                }
             }
             if nu.g > nu.rhs {
                 // Over-consistent: settle it and relax its predecessors.
@@ -942,11 +983,11 @@ impl DStarLite {
                 for &(s, sx, sy, c) in &m.to[..m.n] {
                     // Only a lowered rhs changes s: an unchanged vertex keeps its queue entry
                     // (still a lower bound), so no duplicate is pushed. A deferred rhs(s) is
-                    // at least g(s): it changes only if the new value is below g(s), and
-                    // then it is that value.
+                    // at least its bound: it is known again only if the new value is below
+                    // the bound, and then it is that value; otherwise the bound still holds.
                     let v = c + gu;
                     let ns = self.nodes[s];
-                    let r = if ns.rhs.is_nan() { ns.g } else { ns.rhs };
+                    let r = ns.rhs.abs();
                     if s != gi && v < r {
                         self.nodes[s].rhs = v;
                         self.update_vertex_from(s, sx, sy, ns.g.min(r));
@@ -960,21 +1001,19 @@ impl DStarLite {
                 for &(s, sx, sy, c) in &m.to[..m.n] {
                     // rhs(s) is a minimum, so `>=` holds exactly when u supplied it; other
                     // vertices did not change and keep their queue state. A deferred rhs(s)
-                    // (NaN) fails the test: it will be derived from the g of that time.
+                    // (negative) fails the test: it will be derived from the g of that time.
                     let ns = self.nodes[s];
                     if s != gi && ns.rhs >= c + g_old {
-                        if ns.g <= ns.rhs {
-                            // rhs(s) only rises, so min(g, rhs) = g(s) and s's key does not
-                            // depend on the new rhs: defer its derivation until s is popped
-                            // (or its rhs is needed), so that it is derived once, after the
-                            // raise wave has passed its other successors.
-                            if ns.g < INF {
-                                self.nodes[s].rhs = f64::NAN;
-                                self.update_vertex_from(s, sx, sy, ns.g);
-                            }
-                        } else {
-                            self.nodes[s].rhs = self.best_rhs(s, sx, sy);
-                            self.update_vertex_from(s, sx, sy, ns.g.min(ns.rhs));
+                        // rhs(s) only rises (u's g went up, no other successor of s changed):
+                        // defer its derivation until s is popped (or its rhs is needed), with
+                        // the old value as its bound, so that it is derived once, after the
+                        // raise wave has passed its other successors, instead of once per
+                        // raised neighbour it relied on. s's key, from min(g, bound), is
+                        // unchanged: a lower bound of its new key, which the pop checks.
+                        let m_old = ns.g.min(ns.rhs);
+                        if m_old < INF {
+                            self.nodes[s].rhs = -ns.rhs;
+                            self.update_vertex_from(s, sx, sy, m_old);
                         }
                     }
                 }
@@ -1001,7 +1040,7 @@ impl DStarLite {
         let si = self.start as usize;
         let gi = self.goal as usize;
         let sn = self.nodes[si];
-        if sn.rhs.min(sn.g) == INF {
+        if sn.key_min() == INF {
             return Err(DStarError::NoPath { start, goal });
         }
         let mut cells = vec![start];
