@@ -1,7 +1,7 @@
 //! Dubins smoothing of planned paths: the curve starts and ends at the path's ends, passes its
 //! waypoints, is never shorter than the polyline, and never touches a no-fly cell.
 
-use std::f64::consts::{FRAC_PI_2, PI};
+use std::f64::consts::{FRAC_PI_2, PI, SQRT_2};
 
 use common::borderland::{self, BorderlandWorkspace};
 use common::dubins::{DubinsPath, Pose, wrap_pi};
@@ -142,21 +142,89 @@ fn check_trajectory(grid: &RiskGrid, points: &[Point], t: &Trajectory) {
         "deviation {} vs fine {fine}",
         t.max_deviation_m
     );
-    // The reported risk integral matches a fine midpoint sum.
-    let step = cs / 64.0;
-    let n = (t.length_m / step).ceil().max(1.0) as usize;
-    let h = t.length_m / n as f64;
-    let approx: f64 = (0..n)
-        .map(|i| {
-            let p = t.pose_at((i as f64 + 0.5) * h).point();
-            grid.risk(grid.cell_at(p).unwrap()) * h
-        })
-        .sum();
+    // The reported risk integral is the one an independent integration finds, within that
+    // integration's error bound.
+    let (integral, unresolved) = integrate_risk(grid, t);
     assert!(
-        (approx - t.cost).abs() <= 0.02 * t.cost.max(cs),
-        "cost {} vs sampled {approx}",
+        (integral - t.cost).abs() <= unresolved + INTEGRAL_ROUNDING * t.cost.max(cs),
+        "cost {} vs integrated {integral} (unresolved {unresolved} m)",
         t.cost
     );
+}
+
+/// Relative slack of [`integrate_risk`]'s comparison for rounding: both sides sum thousands
+/// of terms, and the library's arc cuts come from `acos`/`asin`, whose error grows where an
+/// arc is nearly tangent to a cell line.
+const INTEGRAL_ROUNDING: f64 = 1e-6;
+
+/// The cell containing `p` (as [`RiskGrid::cell_at`] sees it) and how far `p` is from that
+/// cell's edges; the room is zero off the map or on its far edges.
+fn cell_and_room(grid: &RiskGrid, p: Point) -> (Option<Cell>, f64) {
+    let cs = grid.cell_size_m();
+    let (u, v) = (p.x_m / cs, p.y_m / cs);
+    let frac = |a: f64| (a - a.floor()).min(a.floor() + 1.0 - a);
+    let inside = u < grid.width() as f64 && v < grid.height() as f64;
+    let room = if inside {
+        frac(u).min(frac(v)) * cs
+    } else {
+        0.0
+    };
+    (grid.cell_at(p), room)
+}
+
+/// The risk integral along `t`, computed without the library's cell walk, and a bound on its
+/// error: `(integral, unresolved_m)`, the exact integral lying within `unresolved_m` (risks
+/// are in `[0, 1]`) plus rounding.
+///
+/// The curve is cut into stretches of at most `cs / 64`. Every point of a stretch `[a, b]` is
+/// within arc length, so within distance, `(b - a) / 2` of one of its end points; when both
+/// ends lie in the same cell, farther than that from its edges, the whole stretch lies inside
+/// that cell and counts exactly. Any other stretch is halved, down to `cs * 2^-30`; those
+/// left count at their midpoint's cell and add their length to `unresolved_m` (a few
+/// nanometres per cell edge crossed). So do all stretches still unsplit once one of the
+/// `cs / 64` stretches has taken `REFINE_BUDGET` evaluations, which only a curve running
+/// along a cell line (where the cell it is in is a matter of convention) or grazing one
+/// does. A plain midpoint sum gives no such bound: a sample that lands on a cell corner
+/// counts a cell the curve only touches there, and a diagonal from one cell centre to another
+/// puts samples exactly on corners.
+fn integrate_risk(grid: &RiskGrid, t: &Trajectory) -> (f64, f64) {
+    const REFINE_BUDGET: usize = 4096;
+    let cs = grid.cell_size_m();
+    let min_len = cs * (-30f64).exp2();
+    let n = (t.length_m / (cs / 64.0)).ceil().max(1.0) as usize;
+    let h = t.length_m / n as f64;
+    let (mut total, mut unresolved) = (0.0, 0.0);
+    let mut stack = Vec::new();
+    for i in 0..n {
+        let b = if i + 1 == n {
+            t.length_m
+        } else {
+            (i + 1) as f64 * h
+        };
+        stack.push((i as f64 * h, b));
+        let mut evaluations = 0;
+        while let Some((a, b)) = stack.pop() {
+            let len = b - a;
+            evaluations += 1;
+            let (ca, ra) = cell_and_room(grid, t.pose_at(a).point());
+            let (cb, rb) = cell_and_room(grid, t.pose_at(b).point());
+            let reach = 0.5 * len + 1e-9 * cs;
+            if let (Some(c), true) = (ca, ca == cb && ra > reach && rb > reach) {
+                total += grid.risk(c) * len;
+            } else if len <= min_len || evaluations > REFINE_BUDGET {
+                // Any risk in [0, 1] keeps the bound; a curve may touch the map's edge, and
+                // rounding can put the midpoint just off it.
+                let m = grid.cell_at(t.pose_at(0.5 * (a + b)).point());
+                total += m.map_or(0.0, |c| grid.risk(c)) * len;
+                unresolved += len;
+            } else {
+                let m = 0.5 * (a + b);
+                stack.push((m, b));
+                stack.push((a, m));
+            }
+        }
+    }
+    (total, unresolved)
 }
 
 fn seg_dist(a: Point, b: Point, p: Point) -> f64 {
@@ -168,6 +236,49 @@ fn seg_dist(a: Point, b: Point, p: Point) -> f64 {
         (((p.x_m - a.x_m) * dx + (p.y_m - a.y_m) * dy) / l2).clamp(0.0, 1.0)
     };
     a.lerp(b, t).dist(p)
+}
+
+/// A random map and query, planned, post-optimized and smoothed without and with corner
+/// cutting; every successful curve passes [`check_trajectory`]. Returns the curves.
+fn smooth_planned_query(
+    seed: u64,
+    w: u32,
+    h: u32,
+    cs: f64,
+    blocks: u32,
+    radius_cells: f64,
+) -> Vec<(RiskGrid, Trajectory)> {
+    let grid = random_grid(seed, w, h, cs, blocks);
+    let mut rng = SplitMix64::new(seed ^ 0xABCD);
+    let Some(points) = planned_polyline(&grid, &mut rng) else {
+        return Vec::new();
+    };
+    let mut out = Vec::new();
+    let r = radius_cells * cs;
+    let opts = SmoothOptions::new(r, r / 4.0);
+    match smooth_path(&grid, &points, &opts) {
+        Ok(t) => {
+            check_trajectory(&grid, &points, &t);
+            assert_eq!(t.cut_corners, 0);
+            out.push((grid.clone(), t));
+        }
+        Err(SmoothError::Unsafe { .. } | SmoothError::DeviationCap { .. }) => {}
+        Err(e) => panic!("unexpected error {e}"),
+    }
+    // The same with corner cutting allowed: still safe, still from end to end.
+    let tuning = SmoothTuning {
+        cut_corners: true,
+        ..SmoothTuning::default()
+    };
+    match smooth_path_with(&grid, &points, &opts, &tuning) {
+        Ok(t) => {
+            check_trajectory(&grid, &points, &t);
+            out.push((grid, t));
+        }
+        Err(SmoothError::Unsafe { .. } | SmoothError::DeviationCap { .. }) => {}
+        Err(e) => panic!("unexpected error {e}"),
+    }
+    out
 }
 
 proptest! {
@@ -186,27 +297,7 @@ proptest! {
         blocks in 2u32..14,
         radius_cells in 0.3f64..3.0,
     ) {
-        let grid = random_grid(seed, w, h, cs, blocks);
-        let mut rng = SplitMix64::new(seed ^ 0xABCD);
-        if let Some(points) = planned_polyline(&grid, &mut rng) {
-            let r = radius_cells * cs;
-            let opts = SmoothOptions::new(r, r / 4.0);
-            match smooth_path(&grid, &points, &opts) {
-                Ok(t) => {
-                    check_trajectory(&grid, &points, &t);
-                    prop_assert_eq!(t.cut_corners, 0);
-                }
-                Err(SmoothError::Unsafe { .. } | SmoothError::DeviationCap { .. }) => {}
-                Err(e) => panic!("unexpected error {e}"),
-            }
-            // The same with corner cutting allowed: still safe, still from end to end.
-            let tuning = SmoothTuning { cut_corners: true, ..SmoothTuning::default() };
-            match smooth_path_with(&grid, &points, &opts, &tuning) {
-                Ok(t) => check_trajectory(&grid, &points, &t),
-                Err(SmoothError::Unsafe { .. } | SmoothError::DeviationCap { .. }) => {}
-                Err(e) => panic!("unexpected error {e}"),
-            }
-        }
+        smooth_planned_query(seed, w, h, cs, blocks, radius_cells);
     }
 
     /// The exact checker never misses what dense sampling sees, on arbitrary Dubins legs.
@@ -248,6 +339,37 @@ proptest! {
                 .map(|i| grid.risk(grid.cell_at(t.pose_at((i as f64 + 0.5) * h).point()).unwrap()) * h)
                 .sum();
             prop_assert!((approx - exact).abs() <= 0.02 * exact.max(cs));
+        }
+    }
+}
+
+/// Queries the property above once failed on, when it compared the cost with a midpoint
+/// sum: each curve is one straight diagonal over two cells, from one cell centre to another,
+/// so two of the sum's samples lie exactly on cell corners and counted cells the curve only
+/// touches there (riskier than the cheap cells the planner chose, by more than the 2 % the
+/// sum was allowed). The library's cost was right each time.
+#[test]
+fn smoothed_diagonals_through_cell_corners_have_their_exact_cost() {
+    let cases = [
+        (10156062282430528046, 20, 28, 1.0, 9, 1.6320588248541703),
+        (13450982682327362243, 23, 18, 2.5, 2, 1.3663571781224153),
+        (9430165786199854154, 18, 16, 10.0, 7, 0.7302880630144009),
+    ];
+    for (seed, w, h, cs, blocks, radius_cells) in cases {
+        let curves = smooth_planned_query(seed, w, h, cs, blocks, radius_cells);
+        assert_eq!(curves.len(), 2, "seed {seed}");
+        for (grid, t) in &curves {
+            assert!(
+                (t.length_m - 2.0 * SQRT_2 * cs).abs() < 1e-9 * cs,
+                "seed {seed}: {t:?}"
+            );
+            // The check is tight: a cost off by a ten-thousandth of a cell would fail it.
+            let (integral, unresolved) = integrate_risk(grid, t);
+            assert!(
+                unresolved + INTEGRAL_ROUNDING * t.cost.max(cs) < 1e-4 * cs,
+                "seed {seed}: unresolved {unresolved}"
+            );
+            assert!((integral - t.cost).abs() < 1e-4 * cs);
         }
     }
 }
