@@ -359,7 +359,12 @@ pub fn repair(
         let mut out: Vec<Point> = Vec::with_capacity(pts.len());
         let mut next = 0usize;
         for (a, b, pl) in &pieces {
-            out.extend_from_slice(&pts[next..*a]);
+            // Widened stretches may be adjacent (one's last point is the next one's first):
+            // then no old point lies between their pieces, and the shared point, which ends
+            // one piece and starts the next, is dropped by the dedup below.
+            if next <= *a {
+                out.extend_from_slice(&pts[next..*a]);
+            }
             out.extend_from_slice(&pl.points);
             next = b + 1;
         }

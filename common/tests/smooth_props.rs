@@ -536,6 +536,16 @@ proptest! {
     }
 }
 
+/// Found by a long run of the property above: Borderland widened two stretches until they
+/// touched (one's last point is the next one's first) and replaced both, and rebuilding the
+/// path then panicked on the shared point. The repaired path and its spliced curve must come
+/// out whole and clear.
+#[test]
+fn adjacent_repaired_stretches_join_at_their_shared_point() {
+    let c = splice_case(5810749590308224592, 0.5).expect("the case repairs");
+    check_splice(&c);
+}
+
 /// Over many repairs on these small maps more than half the curves keep old legs (a repair
 /// that changes all but the ends of a short path keeps none), and they keep about a third of
 /// their legs, for about the length a full re-smoothing gives.
