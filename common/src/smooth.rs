@@ -374,15 +374,10 @@ impl Trajectory {
     /// Poses every `step_m` metres from the start, with the end pose last. A step that is not
     /// positive (or would give more than ten million samples) is widened.
     pub fn sample(&self, step_m: f64) -> Vec<Pose> {
-        let len = self.length_m;
-        if self.segments.is_empty() || len <= 0.0 {
+        let Some(step) = self.sample_step(step_m) else {
             return vec![self.start_pose()];
-        }
-        let step = if step_m.is_finite() && step_m > 0.0 {
-            step_m.max(len * 1e-7)
-        } else {
-            len
         };
+        let len = self.length_m;
         let mut out = Vec::with_capacity((len / step) as usize + 2);
         let mut seg_start = 0.0;
         let mut k = 0usize;
@@ -401,6 +396,22 @@ impl Trajectory {
         }
         out.push(self.end_pose());
         out
+    }
+
+    /// The step [`sample`](Self::sample) takes for `step_m` (at least 1e-7 of the length;
+    /// the whole length for a step that is not a positive number), or `None` for a curve of
+    /// no length (one sample, no chord). Shared with [`is_clear_as_flown`](Self::is_clear_as_flown),
+    /// which must visit the same samples.
+    fn sample_step(&self, step_m: f64) -> Option<f64> {
+        let len = self.length_m;
+        if self.segments.is_empty() || len <= 0.0 {
+            return None;
+        }
+        Some(if step_m.is_finite() && step_m > 0.0 {
+            step_m.max(len * 1e-7)
+        } else {
+            len
+        })
     }
 
     fn pieces(&self) -> Vec<(f64, Piece)> {
@@ -501,16 +512,10 @@ impl Trajectory {
     ///   cell of its start: where that block holds no no-fly cell and no map edge the chord
     ///   is clear without walking it.
     pub fn is_clear_as_flown(&self, grid: &RiskGrid, step_m: f64) -> bool {
-        let len = self.length_m;
-        if self.segments.is_empty() || len <= 0.0 {
+        let Some(step) = self.sample_step(step_m) else {
             return true; // one sample, no chord
-        }
-        // The step of `sample`.
-        let step = if step_m.is_finite() && step_m > 0.0 {
-            step_m.max(len * 1e-7)
-        } else {
-            len
         };
+        let len = self.length_m;
         let cs = grid.cell_size_m();
         let piece = cs;
         let reach = piece + step + 1e-6 * cs;
