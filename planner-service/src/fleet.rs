@@ -330,10 +330,23 @@ struct Job<'a> {
 }
 
 /// The work of a map change for one UAV (in a thread's workspace, with the UAV's D* Lite
-/// search).
-type JobFn<'a> = dyn Fn(&mut RepairWorkspace, &Job<'_>, &mut Option<DStarLite>) -> Option<NewRevision>
+/// search), as `attempt` asks.
+type JobFn<'a> = dyn Fn(&mut RepairWorkspace, &Job<'_>, &mut Option<DStarLite>, Attempt) -> Option<NewRevision>
     + Sync
     + 'a;
+
+/// Which try at one UAV's part of a map change [`Fleet::run_change`] asks for. A repair that
+/// panics must not leave the UAV on its old path, which may now cross new no-fly cells.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Attempt {
+    /// The change's own work: the configured repair (a full replan for a holding UAV and on
+    /// a new map).
+    First,
+    /// `First` panicked: a full riskA* replan from the predicted pose, on a fresh workspace.
+    Full,
+    /// `Full` panicked too: what a UAV without a path does (hold at the predicted pose).
+    Hold,
+}
 
 /// What a repair asks to publish: the path of the UAV's next revision.
 #[derive(Debug)]
@@ -557,8 +570,8 @@ impl Fleet {
         emit: &mut dyn FnMut(PathUpdate, WireEncoding),
     ) {
         let cfg = self.cfg;
-        self.run_change(map, true, false, emit, &|ws, job, dstar| {
-            map_change_one(&cfg, ws, dstar, map, diff, job, clock)
+        self.run_change(map, true, false, emit, &|ws, job, dstar, attempt| {
+            map_change_one(&cfg, ws, dstar, map, diff, job, clock, attempt)
         });
     }
 
@@ -580,13 +593,15 @@ impl Fleet {
     ) {
         let cfg = self.cfg;
         // The D* Lite searches were built on the old map.
-        self.run_change(map, false, true, emit, &|ws, job, dstar| {
-            new_map_one(&cfg, ws, dstar, map, job, clock)
+        self.run_change(map, false, true, emit, &|ws, job, dstar, attempt| {
+            new_map_one(&cfg, ws, dstar, map, job, clock, attempt)
         });
     }
 
     /// Runs `work` for every UAV holding a path (not the arrived ones when `skip_arrived`) on
     /// the repair threads, then publishes and applies the new revisions in UAV id order.
+    /// When a UAV's work panics, it is run again as a full replan ([`Attempt::Full`]) on a
+    /// fresh workspace, and when that panics too, as "hold" ([`Attempt::Hold`]).
     fn run_change(
         &mut self,
         map: &VersionedMap,
@@ -633,17 +648,33 @@ impl Fleet {
             .collect();
         let run_one = |ws: &mut RepairWorkspace, job: &Job<'_>| {
             let mut dstar = job.dstar.lock().unwrap_or_else(|e| e.into_inner());
-            match std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
-                work(ws, job, &mut dstar)
-            })) {
-                Ok(r) => r,
-                Err(_) => {
-                    tracing::error!(uav = %job.id, "the repair panicked, the old path is kept");
-                    // The workspace may be half-way through a search: start afresh.
-                    *ws = RepairWorkspace::default();
-                    *dstar = None;
-                    None
-                }
+            let mut attempt = Attempt::First;
+            loop {
+                let e = match std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+                    work(ws, job, &mut dstar, attempt)
+                })) {
+                    Ok(r) => return r,
+                    Err(e) => e,
+                };
+                // The workspace may be half-way through a search, and so may the UAV's D* Lite
+                // search: start afresh (D* Lite builds a new one at the next repair).
+                *ws = RepairWorkspace::default();
+                *dstar = None;
+                let e = panic_message(e.as_ref());
+                attempt = match attempt {
+                    Attempt::First => {
+                        tracing::error!(uav = %job.id, "the repair panicked ({e}): replanning in full from the predicted pose");
+                        Attempt::Full
+                    }
+                    Attempt::Full => {
+                        tracing::error!(uav = %job.id, "the full replan after a panicked repair panicked too ({e}): holding");
+                        Attempt::Hold
+                    }
+                    Attempt::Hold => {
+                        tracing::error!(uav = %job.id, "computing where to hold panicked ({e}): no update");
+                        return None;
+                    }
+                };
             }
         };
         let mut apply = |i: usize, r: Option<NewRevision>| {
@@ -784,7 +815,9 @@ fn predicted(
 }
 
 /// One UAV's part of a map change: a holding UAV retries with a full search; a flying one is
-/// repaired when the change touches what is left of its path.
+/// repaired when the change touches what is left of its path, with the configured method or,
+/// for [`Attempt::Full`], a full riskA* replan (as the riskA* method and a fallback do).
+#[allow(clippy::too_many_arguments)]
 fn map_change_one(
     cfg: &FleetConfig,
     ws: &mut RepairWorkspace,
@@ -793,8 +826,17 @@ fn map_change_one(
     diff: &DiffMap,
     job: &Job<'_>,
     clock: &dyn Clock,
+    attempt: Attempt,
 ) -> Option<NewRevision> {
     let held = job.held;
+    if attempt == Attempt::Hold {
+        // As when no path exists (`Repair::run`): a holding UAV goes on holding.
+        if held.holding {
+            return None;
+        }
+        let pred = predicted(cfg, job.state, held, clock.now_s());
+        return Some(no_path(map, &pred, None));
+    }
     if held.holding {
         // Any change (a lifted no-fly zone too) may have opened a way.
         let here = job.state.map_or(held.path.start, |s| s.0.pose);
@@ -848,18 +890,15 @@ fn map_change_one(
         id: job.id,
         clock,
     };
-    r.run(
-        ws,
-        dstar,
-        Engine::Configured,
-        held.goal_cell,
-        &pred,
-        &remaining,
-        None,
-    )
+    let engine = match attempt {
+        Attempt::First => Engine::Configured,
+        Attempt::Full | Attempt::Hold => Engine::Full,
+    };
+    r.run(ws, dstar, engine, held.goal_cell, &pred, &remaining, None)
 }
 
-/// One UAV's part of a map replacement: a full search from the predicted pose.
+/// One UAV's part of a map replacement: a full search from the predicted pose (the same for
+/// [`Attempt::First`] and [`Attempt::Full`]; the latter runs on a fresh workspace).
 fn new_map_one(
     cfg: &FleetConfig,
     ws: &mut RepairWorkspace,
@@ -867,11 +906,17 @@ fn new_map_one(
     map: &VersionedMap,
     job: &Job<'_>,
     clock: &dyn Clock,
+    attempt: Attempt,
 ) -> Option<NewRevision> {
     let held = job.held;
     let pred = predicted(cfg, job.state, held, clock.now_s());
     if pred.finished {
         return None;
+    }
+    if attempt == Attempt::Hold {
+        // As when no path exists (`Repair::run`), with the goal's cell on this map.
+        let gc = map.grid.cell_at(held.goal.point());
+        return Some(no_path(map, &pred, gc.filter(|&gc| gc != held.goal_cell)));
     }
     let remaining = planning::remaining_points(&held.path, &pred);
     let no_diff = DiffMap::default();
@@ -1039,6 +1084,15 @@ fn unchanged_reason(kind: RepairKind) -> PathReason {
         RepairKind::Dstarlite => PathReason::RepairedDstarLite,
         RepairKind::Riskastar => PathReason::RepairedFull,
     }
+}
+
+/// The text of a caught panic.
+fn panic_message(payload: &(dyn std::any::Any + Send)) -> &str {
+    payload
+        .downcast_ref::<&str>()
+        .copied()
+        .or_else(|| payload.downcast_ref::<String>().map(String::as_str))
+        .unwrap_or("no message")
 }
 
 /// "Hold position": a path of one point, the predicted position. Goal and options are kept

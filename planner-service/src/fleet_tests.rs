@@ -553,3 +553,235 @@ fn a_change_too_close_to_the_curve_is_smoothed_again() {
         "the new curve keeps its room"
     );
 }
+
+/// [`Fleet::on_map_change`] with `diff` (or [`Fleet::on_new_map`] without), clock at 0 s,
+/// where the work of each UAV in `panics` panics, after it has run, at the attempts listed
+/// for it: a repair that dies half-way, with the thread's workspace and the UAV's D* Lite
+/// search already written.
+fn change_with_panics(
+    fleet: &mut Fleet,
+    m: &VersionedMap,
+    diff: Option<&DiffMap>,
+    panics: &[(&str, &[Attempt])],
+) -> Vec<PathUpdate> {
+    let cfg = fleet.cfg;
+    let mut out = Vec::new();
+    fleet.run_change(
+        m,
+        diff.is_some(),
+        diff.is_none(),
+        &mut |u, _| out.push(u),
+        &|ws, job, dstar, attempt| {
+            let r = match diff {
+                Some(d) => map_change_one(&cfg, ws, dstar, m, d, job, &At(0.0), attempt),
+                None => new_map_one(&cfg, ws, dstar, m, job, &At(0.0), attempt),
+            };
+            if panics
+                .iter()
+                .any(|(who, at)| job.id.as_str() == *who && at.contains(&attempt))
+            {
+                panic!("injected panic in the {attempt:?} attempt of {}", job.id);
+            }
+            r
+        },
+    );
+    out
+}
+
+/// UAVs "a" (on row 20, reported at x = 55 m at 10 m/s, so predicted at x = 60 m) and "b"
+/// (row 16), both crossed by [`panic_block`], and "c" (row 3), which it leaves alone.
+fn abc_fleet(kind: RepairKind, threads: usize, m: &VersionedMap) -> Fleet {
+    let mut fleet = Fleet::new(
+        FleetConfig {
+            repair: kind,
+            repair_threads: threads,
+            ..cfg()
+        },
+        0,
+    );
+    let a = plan_and_hold(&mut fleet, m, &request("a", 15.0, 205.0, 385.0, 205.0));
+    plan_and_hold(&mut fleet, m, &request("b", 15.0, 165.0, 385.0, 165.0));
+    plan_and_hold(&mut fleet, m, &request("c", 15.0, 35.0, 385.0, 35.0));
+    assert!(fleet.on_state(state("a", 55.0, 205.0, 0.0, 10.0, a.revision, 1), 0.0));
+    fleet
+}
+
+/// No-fly cells over columns 18..22, rows 15..25 (x 180..220 m, y 150..250 m).
+fn panic_block(m: &VersionedMap) -> MapDelta {
+    block(m, 18, 15, 4, 10)
+}
+
+fn method_reason(kind: RepairKind) -> PathReason {
+    match kind {
+        RepairKind::Borderland => PathReason::RepairedBorderland,
+        RepairKind::Dstarlite => PathReason::RepairedDstarLite,
+        RepairKind::Riskastar => PathReason::RepairedFull,
+    }
+}
+
+#[test]
+fn a_panicking_repair_falls_back_to_a_full_replan() {
+    for kind in [RepairKind::Borderland, RepairKind::Dstarlite] {
+        for threads in [1, 2] {
+            let what = format!("{kind:?}, {threads} thread(s)");
+            let mut m = map();
+            let mut fleet = abc_fleet(kind, threads, &m);
+            let mut calm = abc_fleet(kind, threads, &m);
+            let old_a = fleet.held(&id("a")).unwrap().path.waypoints.clone();
+            let diff = m.apply(&panic_block(&m)).unwrap();
+            assert!(
+                !planning::path_is_clear(&m.grid, &old_a),
+                "{what}: A's old path crosses the new no-fly cells"
+            );
+            let ups = change_with_panics(&mut fleet, &m, Some(&diff), &[("a", &[Attempt::First])]);
+            let calm_ups = calm.on_map_change(&m, &diff, &At(0.0));
+            let got: Vec<(&str, u64)> = ups
+                .iter()
+                .map(|u| (u.uav_id.as_str(), u.revision))
+                .collect();
+            assert_eq!(got, [("a", 4), ("b", 5)], "{what}");
+            // A: a full riskA* replan from its predicted position, clear of the new cells.
+            let a = &ups[0];
+            assert_eq!(a.reason, PathReason::RepairedFull, "{what}");
+            assert_eq!(a.path.waypoints[0], Point::new(60.0, 205.0), "{what}");
+            assert_eq!(
+                a.path.waypoints.last().copied(),
+                Some(Point::new(385.0, 205.0)),
+                "{what}"
+            );
+            assert!(
+                planning::path_is_clear(&m.grid, &a.path.waypoints),
+                "{what}"
+            );
+            assert!(
+                common::los::polyline_cells(&m.grid, &a.path.waypoints)
+                    .iter()
+                    .all(|c| !diff.contains(*c)),
+                "{what}"
+            );
+            let held_a = fleet.held(&id("a")).unwrap();
+            assert_eq!((held_a.revision, held_a.holding), (4, false), "{what}");
+            assert_eq!(held_a.path, a.path, "{what}");
+            // B: repaired by the configured method exactly as without the panic.
+            assert_eq!(ups[1].reason, method_reason(kind), "{what}");
+            assert_eq!(ups[1], calm_ups[1], "{what}");
+            assert_eq!(fleet.held(&id("c")).unwrap().revision, 3, "{what}");
+            // The panicked D* Lite search is dropped, B keeps its own.
+            assert!(fleet.uavs[&id("a")].dstar.is_none(), "{what}");
+            assert_eq!(
+                fleet.uavs[&id("b")].dstar.is_some(),
+                kind == RepairKind::Dstarlite,
+                "{what}"
+            );
+        }
+    }
+}
+
+#[test]
+fn a_panicking_fallback_holds_the_uav_and_the_fleet_goes_on() {
+    for kind in [RepairKind::Borderland, RepairKind::Dstarlite] {
+        for threads in [1, 2] {
+            let what = format!("{kind:?}, {threads} thread(s)");
+            let mut m = map();
+            let mut fleet = abc_fleet(kind, threads, &m);
+            let mut calm = abc_fleet(kind, threads, &m);
+            let diff = m.apply(&panic_block(&m)).unwrap();
+            let ups = change_with_panics(
+                &mut fleet,
+                &m,
+                Some(&diff),
+                &[("a", &[Attempt::First, Attempt::Full])],
+            );
+            let calm_ups = calm.on_map_change(&m, &diff, &At(0.0));
+            let got: Vec<(&str, u64)> = ups
+                .iter()
+                .map(|u| (u.uav_id.as_str(), u.revision))
+                .collect();
+            assert_eq!(got, [("a", 4), ("b", 5)], "{what}");
+            // A: told to hold at its predicted position, as when no path exists.
+            assert_eq!(ups[0].reason, PathReason::NoPath, "{what}");
+            assert_eq!(ups[0].path.waypoints, [Point::new(60.0, 205.0)], "{what}");
+            let held_a = fleet.held(&id("a")).unwrap();
+            assert!(held_a.holding, "{what}");
+            assert_eq!(held_a.revision, 4, "{what}");
+            // B and C as without the panic.
+            assert_eq!(ups[1], calm_ups[1], "{what}");
+            for u in ["b", "c"] {
+                let (h, hc) = (fleet.held(&id(u)).unwrap(), calm.held(&id(u)).unwrap());
+                assert_eq!(
+                    (h.revision, &h.path, h.holding),
+                    (hc.revision, &hc.path, hc.holding),
+                    "{what} {u}"
+                );
+            }
+            assert_eq!(
+                fleet.uavs[&id("b")].dstar.is_some(),
+                kind == RepairKind::Dstarlite,
+                "{what}"
+            );
+            // The next change (touching no path) is repaired normally: A retries from where
+            // it is and flies again, B and C keep their paths.
+            let diff = m.apply(&block(&m, 2, 38, 1, 1)).unwrap();
+            let ups = fleet.on_map_change(&m, &diff, &At(0.0));
+            assert_eq!(ups.len(), 1, "{what}: {ups:?}");
+            assert_eq!(
+                (ups[0].uav_id.as_str(), ups[0].revision),
+                ("a", 6),
+                "{what}"
+            );
+            assert_eq!(ups[0].reason, PathReason::RepairedFull, "{what}");
+            assert!(
+                planning::path_is_clear(&m.grid, &ups[0].path.waypoints),
+                "{what}"
+            );
+            assert!(!fleet.held(&id("a")).unwrap().holding, "{what}");
+            assert_eq!(fleet.held(&id("b")).unwrap().revision, 5, "{what}");
+        }
+    }
+}
+
+/// On a new map (another cell size), a full replan that panics is run once more on a fresh
+/// workspace; when that panics too, the UAV holds, with its goal's cell on the new map.
+#[test]
+fn a_panicking_replan_on_a_new_map_is_retried_then_holds() {
+    let m = map();
+    let mut fleet = abc_fleet(RepairKind::Dstarlite, 1, &m);
+    // The same 400 m x 400 m in 5 m cells, with the no-fly cells of `panic_block`.
+    let mut grid = RiskGrid::uniform(80, 80, 5.0, 0.2).unwrap();
+    for x in 36..44 {
+        for y in 30..50 {
+            grid.set(Cell::new(x, y), 1.0).unwrap();
+        }
+    }
+    let m2 = VersionedMap::new(grid, 2, 1);
+    let ups = change_with_panics(
+        &mut fleet,
+        &m2,
+        None,
+        &[
+            ("a", &[Attempt::First]),
+            ("b", &[Attempt::First, Attempt::Full]),
+        ],
+    );
+    let got: Vec<(&str, u64, PathReason)> = ups
+        .iter()
+        .map(|u| (u.uav_id.as_str(), u.revision, u.reason))
+        .collect();
+    assert_eq!(
+        got,
+        [
+            ("a", 4, PathReason::Resynced),
+            ("b", 5, PathReason::NoPath),
+            ("c", 6, PathReason::Resynced),
+        ]
+    );
+    assert_eq!(ups[0].path.waypoints[0], Point::new(60.0, 205.0));
+    assert!(planning::path_is_clear(&m2.grid, &ups[0].path.waypoints));
+    assert_eq!(ups[1].path.waypoints, [Point::new(15.0, 165.0)]);
+    let (a, b) = (fleet.held(&id("a")).unwrap(), fleet.held(&id("b")).unwrap());
+    for (h, goal, holding) in [(a, (385.0, 205.0), false), (b, (385.0, 165.0), true)] {
+        let on_m2 = m2.grid.cell_at(Point::new(goal.0, goal.1)).unwrap();
+        assert_ne!(Some(on_m2), m.grid.cell_at(Point::new(goal.0, goal.1)));
+        assert_eq!((h.goal_cell, h.holding), (on_m2, holding));
+    }
+}
