@@ -761,6 +761,11 @@ pub fn run_bench(args: ReplanBenchArgs) -> anyhow::Result<ExitCode> {
         } else {
             "no_solution"
         };
+        if args.per_sample {
+            eprintln!(
+                "sample {done}: dstarlite {d_out} t_d {t_d:.3} t_d_grid {t_d_grid:.3} t_search {t_search:.3} t_full {t_full:.3}"
+            );
+        }
         ds.push(t_d, t_full, d_ratio, d_valid, d_out);
         ds_grid.push(t_d_grid, t_search, dg_ratio, d_valid, d_out);
         drop(dstar);
