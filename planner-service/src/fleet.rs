@@ -90,6 +90,16 @@ enum Engine {
     Full,
 }
 
+impl Engine {
+    /// The search's name in logs.
+    fn what(self) -> &'static str {
+        match self {
+            Engine::Configured => "repair",
+            Engine::Full => "full replan",
+        }
+    }
+}
+
 fn method_of(kind: RepairKind) -> RepairMethod {
     match kind {
         RepairKind::Borderland => RepairMethod::Borderland,
@@ -954,7 +964,10 @@ struct Repair<'a> {
 
 impl Repair<'_> {
     /// Repairs from `remaining[0]` (the predicted position) to the goal (in `goal_cell` on
-    /// this map) and smooths the result; `None` when the old path stays.
+    /// this map) and smooths the result; `None` when the old path stays. When the search
+    /// fails (budget, deadline, bad input), the old path stays only if what is left of it is
+    /// still clear on this map; else a failed configured repair is followed by a full riskA*
+    /// replan, and a failed full replan by "hold" (as when no path exists).
     #[allow(clippy::too_many_arguments)]
     fn run(
         &self,
@@ -1023,9 +1036,34 @@ impl Repair<'_> {
                 tracing::warn!(uav = %id, "no path from the predicted pose to the goal on the new map: holding");
                 return Some(no_path(self.map, pred, new_goal_cell));
             }
-            RepairResult::Failed(e) => {
-                tracing::error!(uav = %id, "repair failed, the old path is kept: {e}");
+            RepairResult::Failed(e) if held.holding => {
+                // Its path is "hold here": it goes on holding and retries at the next change.
+                tracing::warn!(uav = %id, "the full replan of a holding UAV failed, it goes on holding: {e}");
                 return None;
+            }
+            RepairResult::Failed(e) => {
+                // The search gave up (budget, deadline, bad input): it says nothing about the
+                // old path, which may now cross the new no-fly cells.
+                if self.held_path_stays_clear(pred, remaining) {
+                    tracing::warn!(uav = %id, "the {} failed ({e}); what is left of the held path is still clear on the new map: it is kept", engine.what());
+                    return None;
+                }
+                if engine == Engine::Configured {
+                    tracing::warn!(uav = %id, "the repair failed ({e}) and what is left of the held path is not clear on the new map: replanning in full from the predicted pose");
+                    // The full replan's own failure comes back here with `Engine::Full`
+                    // (the check above gives the same answer: same map, same held path).
+                    return self.run(
+                        ws,
+                        dstar,
+                        Engine::Full,
+                        goal_cell,
+                        pred,
+                        remaining,
+                        reason_override,
+                    );
+                }
+                tracing::error!(uav = %id, "the full replan failed ({e}) and what is left of the held path is not clear on the new map: holding at the predicted pose");
+                return Some(no_path(self.map, pred, new_goal_cell));
             }
             RepairResult::NewPath {
                 poly,
@@ -1074,6 +1112,21 @@ impl Repair<'_> {
             holding: false,
             goal_cell: new_goal_cell,
         })
+    }
+
+    /// Whether the UAV may go on flying what is left of its held path on this map: the
+    /// polyline from the predicted position (`remaining`) stays on the map and touches no
+    /// no-fly cell, and the curve ahead, when there is one, keeps the room a held curve must
+    /// keep ([`planning::held_curve_keeps_room`]).
+    fn held_path_stays_clear(&self, pred: &planning::Predicted, remaining: &[Point]) -> bool {
+        let grid = &self.map.grid;
+        planning::path_is_clear(grid, remaining)
+            && self
+                .held
+                .path
+                .trajectory
+                .as_ref()
+                .is_none_or(|t| planning::held_curve_keeps_room(grid, t, pred.traj_s_m))
     }
 }
 

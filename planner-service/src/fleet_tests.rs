@@ -785,3 +785,308 @@ fn a_panicking_replan_on_a_new_map_is_retried_then_holds() {
         assert_eq!((h.goal_cell, h.holding), (on_m2, holding));
     }
 }
+
+/// The expansions of the fleet's full riskA* replan from `from` to `to` on `m` (what
+/// [`Engine::Full`] runs, with a request's default options).
+fn full_replan_expansions(m: &VersionedMap, from: Point, to: Point) -> u64 {
+    let o = RequestOptions::default();
+    let opts = PlanOptions {
+        algorithm: o.algorithm,
+        k: o.k,
+        ..PlanOptions::default()
+    };
+    let (start, goal) = (m.grid.cell_at(from).unwrap(), m.grid.cell_at(to).unwrap());
+    Searcher::new()
+        .search(
+            &m.grid,
+            start,
+            goal,
+            &opts,
+            &Everywhere,
+            &Budget::unlimited(),
+        )
+        .unwrap()
+        .expanded
+}
+
+/// After a change, no UAV of `fleet` is left on a path whose part ahead (from where it
+/// starts, as [`abc_fleet`]'s states put it at clock 0) enters a no-fly cell of `m`, unless
+/// it holds.
+fn assert_no_uav_keeps_a_blocked_path(fleet: &Fleet, m: &VersionedMap, what: &str) {
+    for (uid, u) in &fleet.uavs {
+        let h = u.held.as_ref().unwrap();
+        let pred = predicted(&fleet.cfg, u.state.as_ref(), h, 0.0);
+        let ahead = planning::remaining_points(&h.path, &pred);
+        assert!(
+            h.holding || planning::path_is_clear(&m.grid, &ahead),
+            "{what}: {uid} keeps a path through a no-fly cell: {:?}",
+            h.path.waypoints
+        );
+    }
+}
+
+/// A wall of no-fly cells over columns 18..22, rows 5..35 (x 180..220 m, y 50..350 m),
+/// across the paths of [`abc_fleet`]'s A and B.
+fn wall(m: &VersionedMap) -> MapDelta {
+    block(m, 18, 5, 4, 30)
+}
+
+/// A repair that runs out of expansions while what is left of the UAV's path crosses new
+/// no-fly cells: with a budget that a full riskA* replan from the predicted pose fits in and
+/// the configured method does not, the UAV gets that full replan (it kept its old path,
+/// through the new cells).
+#[test]
+fn a_failed_repair_across_new_no_fly_cells_falls_back_to_a_full_replan() {
+    for kind in [RepairKind::Borderland, RepairKind::Dstarlite] {
+        let what = format!("{kind:?}");
+        let m0 = map();
+        let mut m = m0.clone();
+        let diff = m.apply(&wall(&m0)).unwrap();
+        let (pos, goal) = (Point::new(60.0, 205.0), Point::new(385.0, 205.0));
+        let full = full_replan_expansions(&m, pos, goal);
+        // Without a budget the configured method repairs A with more expansions than that.
+        let mut calm = abc_fleet(kind, 1, &m0);
+        let calm_ups = calm.on_map_change(&m, &diff, &At(0.0));
+        assert_eq!(calm_ups[0].uav_id, id("a"), "{what}");
+        assert_eq!(calm_ups[0].reason, method_reason(kind), "{what}");
+        assert!(
+            calm_ups[0].path.metrics.expanded > full,
+            "{what}: the configured repair ({} expansions) must need more than the full replan ({full})",
+            calm_ups[0].path.metrics.expanded
+        );
+        let mut fleet = abc_fleet(kind, 1, &m0);
+        fleet.cfg.max_expansions = full;
+        let old_a = fleet.held(&id("a")).unwrap().path.waypoints.clone();
+        assert!(!planning::path_is_clear(&m.grid, &old_a), "{what}");
+        let ups = fleet.on_map_change(&m, &diff, &At(0.0));
+        let a = ups
+            .iter()
+            .find(|u| u.uav_id == id("a"))
+            .unwrap_or_else(|| panic!("{what}: A keeps its old path: {ups:?}"));
+        assert_eq!(a.revision, 4, "{what}");
+        assert_eq!(a.reason, PathReason::RepairedFull, "{what}");
+        assert_eq!(a.path.metrics.expanded, full, "{what}");
+        assert_eq!(a.path.waypoints[0], pos, "{what}");
+        assert_eq!(a.path.waypoints.last().copied(), Some(goal), "{what}");
+        assert!(
+            planning::path_is_clear(&m.grid, &a.path.waypoints),
+            "{what}"
+        );
+        let held_a = fleet.held(&id("a")).unwrap();
+        assert_eq!((held_a.revision, held_a.holding), (4, false), "{what}");
+        assert_eq!(held_a.path, a.path, "{what}");
+        assert_no_uav_keeps_a_blocked_path(&fleet, &m, &what);
+        // C is far from the wall: untouched.
+        assert_eq!(fleet.held(&id("c")).unwrap().revision, 3, "{what}");
+    }
+}
+
+/// A budget too small for any search: the configured repair fails, the full replan fails
+/// too, and the UAVs whose paths cross the new no-fly cells hold at their predicted pose
+/// (they kept their old paths); the next change, with the budget back, replans them.
+#[test]
+fn a_failed_repair_and_full_replan_hold_the_uav_until_the_next_change() {
+    for kind in [
+        RepairKind::Borderland,
+        RepairKind::Dstarlite,
+        RepairKind::Riskastar,
+    ] {
+        let what = format!("{kind:?}");
+        let mut m = map();
+        let mut fleet = abc_fleet(kind, 1, &m);
+        fleet.cfg.max_expansions = 10;
+        let diff = m.apply(&panic_block(&m)).unwrap();
+        let ups = fleet.on_map_change(&m, &diff, &At(0.0));
+        let got: Vec<(&str, u64, PathReason)> = ups
+            .iter()
+            .map(|u| (u.uav_id.as_str(), u.revision, u.reason))
+            .collect();
+        assert_eq!(
+            got,
+            [("a", 4, PathReason::NoPath), ("b", 5, PathReason::NoPath)],
+            "{what}"
+        );
+        // A at its predicted position, B (no state yet) where its path starts.
+        assert_eq!(ups[0].path.waypoints, [Point::new(60.0, 205.0)], "{what}");
+        assert_eq!(ups[1].path.waypoints, [Point::new(15.0, 165.0)], "{what}");
+        for u in ["a", "b"] {
+            assert!(fleet.held(&id(u)).unwrap().holding, "{what} {u}");
+        }
+        assert_eq!(fleet.held(&id("c")).unwrap().revision, 3, "{what}");
+        assert_no_uav_keeps_a_blocked_path(&fleet, &m, &what);
+        // Still no budget: the holding UAVs go on holding, without a new revision.
+        let diff = m.apply(&block(&m, 2, 38, 1, 1)).unwrap();
+        assert!(
+            fleet.on_map_change(&m, &diff, &At(0.0)).is_empty(),
+            "{what}"
+        );
+        // With the budget back, the next change replans both.
+        fleet.cfg.max_expansions = u64::MAX;
+        let diff = m.apply(&block(&m, 3, 38, 1, 1)).unwrap();
+        let ups = fleet.on_map_change(&m, &diff, &At(0.0));
+        let got: Vec<(&str, u64, PathReason)> = ups
+            .iter()
+            .map(|u| (u.uav_id.as_str(), u.revision, u.reason))
+            .collect();
+        assert_eq!(
+            got,
+            [
+                ("a", 6, PathReason::RepairedFull),
+                ("b", 7, PathReason::RepairedFull)
+            ],
+            "{what}"
+        );
+        for u in &ups {
+            assert!(
+                planning::path_is_clear(&m.grid, &u.path.waypoints),
+                "{what}"
+            );
+            assert!(!fleet.held(&u.uav_id).unwrap().holding, "{what}");
+        }
+    }
+}
+
+/// A failed repair of a path the change touches (its risk went up) but that enters no
+/// no-fly cell, the curve ahead keeping its room: the UAV keeps its path, without a new
+/// revision. New no-fly cells elsewhere do not matter.
+#[test]
+fn a_failed_repair_keeps_a_path_that_is_still_clear() {
+    for kind in [
+        RepairKind::Borderland,
+        RepairKind::Dstarlite,
+        RepairKind::Riskastar,
+    ] {
+        let what = format!("{kind:?}");
+        let m0 = map();
+        let calm_fleet = |m: &VersionedMap, max_expansions: u64| {
+            let mut fleet = Fleet::new(
+                FleetConfig {
+                    repair: kind,
+                    max_expansions,
+                    ..cfg()
+                },
+                0,
+            );
+            // Smoothed: the curve ahead is checked too.
+            let mut r = request("a", 15.0, 205.0, 385.0, 205.0);
+            r.options.turn_radius_m = Some(15.0);
+            plan_and_hold(&mut fleet, m, &r);
+            assert!(fleet.held(&id("a")).unwrap().path.trajectory.is_some());
+            fleet
+        };
+        // Risk 0.8 (flyable) over columns 18..22, rows 15..25, across A's path, and no-fly
+        // cells at columns 30..32, rows 36..38, far from it.
+        let d = MapDelta {
+            epoch: m0.epoch,
+            base_version: m0.version,
+            version: m0.version + 1,
+            patches: vec![
+                Patch {
+                    x0: 18,
+                    y0: 15,
+                    width: 4,
+                    height: 10,
+                    values: vec![0.8; 40],
+                },
+                Patch {
+                    x0: 30,
+                    y0: 36,
+                    width: 3,
+                    height: 3,
+                    values: vec![1.0; 9],
+                },
+            ],
+        };
+        let mut m = m0.clone();
+        let diff = m.apply(&d).unwrap();
+        // With its budget the method goes round the riskier cells: the change touches A.
+        let mut calm = calm_fleet(&m0, u64::MAX);
+        let old = calm.held(&id("a")).unwrap().path.waypoints.clone();
+        let calm_ups = calm.on_map_change(&m, &diff, &At(0.0));
+        assert_eq!(calm_ups.len(), 1, "{what}: {calm_ups:?}");
+        assert_ne!(calm_ups[0].path.waypoints, old, "{what}");
+        // Ten expansions: the repair fails, and the old path, still clear, stays.
+        let mut fleet = calm_fleet(&m0, 10);
+        let before = fleet.held(&id("a")).unwrap().clone();
+        assert!(planning::path_is_clear(&m.grid, &before.path.waypoints));
+        let ups = fleet.on_map_change(&m, &diff, &At(0.0));
+        assert!(ups.is_empty(), "{what}: {ups:?}");
+        let after = fleet.held(&id("a")).unwrap();
+        assert_eq!(
+            (after.revision, &after.path, after.holding),
+            (before.revision, &before.path, false),
+            "{what}"
+        );
+    }
+}
+
+/// A failed repair where the polyline ahead is still clear but the held curve now crosses
+/// a new no-fly cell (off the polyline, inside a rounded corner): the path is not kept. With
+/// a budget the full replan fits in (D* Lite needs more) the UAV gets that replan, with a
+/// clear curve; with ten expansions it holds.
+#[test]
+fn a_failed_repair_does_not_keep_a_curve_that_crosses_new_no_fly_cells() {
+    let m0 = map();
+    let (pts, traj) = corner(&m0, 30.0);
+    let on_polyline = common::los::polyline_cells(&m0.grid, &pts);
+    let under_curve = traj
+        .sample(1.0)
+        .into_iter()
+        .filter_map(|p| m0.grid.cell_at(p.point()))
+        .find(|c| !on_polyline.contains(c))
+        .expect("the curve leaves the polyline's cells");
+    let mut m = m0.clone();
+    let diff = m
+        .apply(&block(&m0, under_curve.x, under_curve.y, 1, 1))
+        .unwrap();
+    assert!(planning::path_is_clear(&m.grid, &pts));
+    assert!(!traj.is_clear(&m.grid));
+    let (start, goal) = (pts[0], pts[2]);
+    let full = full_replan_expansions(&m, start, goal);
+    // Without a budget D* Lite repairs it itself, with more expansions than the full replan.
+    let mut calm = Fleet::new(
+        FleetConfig {
+            repair: RepairKind::Dstarlite,
+            ..cfg()
+        },
+        0,
+    );
+    hold_corner(&m0, &mut calm, 30.0);
+    let calm_ups = calm.on_map_change(&m, &diff, &At(0.0));
+    assert_eq!(calm_ups.len(), 1, "{calm_ups:?}");
+    assert_eq!(calm_ups[0].reason, PathReason::RepairedDstarLite);
+    assert!(calm_ups[0].path.metrics.expanded > full, "{calm_ups:?}");
+    for (kind, budget, reason) in [
+        (RepairKind::Dstarlite, full, PathReason::RepairedFull),
+        (RepairKind::Riskastar, 10, PathReason::NoPath),
+    ] {
+        let what = format!("{kind:?}, {budget} expansions");
+        let mut fleet = Fleet::new(
+            FleetConfig {
+                repair: kind,
+                max_expansions: budget,
+                ..cfg()
+            },
+            0,
+        );
+        hold_corner(&m0, &mut fleet, 30.0);
+        let ups = fleet.on_map_change(&m, &diff, &At(0.0));
+        assert_eq!(ups.len(), 1, "{what}: {ups:?}");
+        assert_eq!((ups[0].revision, ups[0].reason), (2, reason), "{what}");
+        let p = &ups[0].path;
+        let held = fleet.held(&id("a")).unwrap();
+        assert_eq!(held.holding, reason == PathReason::NoPath, "{what}");
+        if reason == PathReason::NoPath {
+            assert_eq!(p.waypoints, [start], "{what}");
+        } else {
+            assert_eq!(p.metrics.expanded, full, "{what}");
+            assert_eq!(
+                (p.waypoints[0], p.waypoints.last().copied()),
+                (start, Some(goal))
+            );
+            assert!(planning::path_is_clear(&m.grid, &p.waypoints), "{what}");
+            let t = p.trajectory.as_ref().expect("smoothed");
+            assert!(t.is_clear(&m.grid), "{what}");
+        }
+    }
+}
