@@ -77,8 +77,6 @@ fn heuristic_floor(grid: &RiskGrid) -> f64 {
 
 /// Bytes of per-cell state (see the module docs).
 pub const BYTES_PER_CELL: usize = std::mem::size_of::<Node>();
-/// Bytes of the extra state of a queued (inconsistent) cell (see the module docs).
-pub const BYTES_PER_QUEUED_CELL: usize = std::mem::size_of::<Slot>();
 /// Bytes per queue entry.
 pub const BYTES_PER_QUEUE_ENTRY: usize = std::mem::size_of::<Entry>();
 
@@ -125,24 +123,21 @@ impl Key {
     }
 }
 
-/// A queue entry: a key, the queued cell's [`Slot`] and the stamp it was pushed with (the
-/// entry is live while the slot's stamp still equals it: lazy deletion). The liveness test
-/// reads only the slot table, which is as small as the queue and stays in cache, never the
-/// map-sized cell records.
+/// A queue entry: a key, the cell and the stamp it was pushed with (the entry is live while
+/// the cell's stamp still equals it: lazy deletion).
 #[derive(Debug, Clone, Copy)]
 struct Entry {
     key: Key,
-    slot: u32,
+    idx: u32,
     stamp: u32,
 }
 
 impl Entry {
-    /// The total order of the queue: `k1`, then `k2`, then the slot (determinism: slots are
-    /// handed out in a deterministic order).
+    /// The total order of the queue: `k1`, then `k2`, then the cell index (determinism).
     #[inline]
     fn rank(&self) -> (u128, u32) {
         let (a, b) = self.key.bits();
-        (((a as u128) << 64) | b as u128, self.slot)
+        (((a as u128) << 64) | b as u128, self.idx)
     }
 }
 impl PartialEq for Entry {
@@ -378,38 +373,32 @@ impl KeyQueue {
     }
 }
 
-/// Search state of one cell: 16 bytes. `rhs` is not here: a cell out of the queue is
-/// consistent (`rhs == g`), and a queued one keeps its `rhs` in its [`Slot`].
+/// Search state of one cell: 24 bytes, no padding.
 #[derive(Debug, Clone, Copy)]
 #[repr(C)]
 struct Node {
     g: f64,
+    /// Exact when not negative; `-bound` while deferred (see [`Node::rhs_unknown`]).
+    rhs: f64,
     /// The search's snapshot of the cell's risk-cost.
     risk: f32,
-    /// 0: `rhs == g` (consistent, not queued); otherwise the index of the cell's slot.
-    slot: u32,
-}
-
-/// The part of a cell's state that only inconsistent (queued) cells need: 16 bytes, one per
-/// queued cell (a few percent of the map), reused through a free list.
-#[derive(Debug, Clone, Copy)]
-#[repr(C)]
-struct Slot {
-    /// Exact when not negative; `-bound` while deferred (see [`Slot::rhs_unknown`]).
-    rhs: f64,
-    /// The cell.
-    idx: u32,
-    /// 0: not queued yet (just allocated) or free; otherwise the stamp of the cell's live
-    /// queue entry.
+    /// 0: not queued; otherwise the stamp of the cell's live queue entry.
     stamp: u32,
 }
 
-impl Slot {
+impl Node {
     /// Whether `rhs` is deferred: then it holds `-bound`, the exact value being unknown but
     /// at least `bound` (never for the goal, whose `rhs` is 0).
     #[inline(always)]
     fn rhs_unknown(&self) -> bool {
         self.rhs.is_sign_negative()
+    }
+
+    /// `min(g, rhs)`, the key's base, with a deferred `rhs` taken at its bound: a lower bound
+    /// of the exact value, which is all a queued key must be.
+    #[inline(always)]
+    fn key_min(&self) -> f64 {
+        self.g.min(self.rhs.abs())
     }
 }
 
@@ -436,10 +425,6 @@ pub struct DStarLite {
     /// Heuristic risk floor (the grid's `r_min`).
     h_floor: f64,
     nodes: Vec<Node>,
-    /// The `rhs` and queue stamp of queued cells; slot 0 is never used (see [`Node::slot`]).
-    slots: Vec<Slot>,
-    /// Released slots, reused first.
-    free: Vec<u32>,
     next_stamp: u32,
     queue: KeyQueue,
     start: u32,
@@ -470,12 +455,11 @@ impl DStarLite {
                 .iter()
                 .map(|&risk| Node {
                     g: INF,
+                    rhs: INF,
                     risk,
-                    slot: 0,
+                    stamp: 0,
                 })
                 .collect(),
-            slots: Vec::new(),
-            free: Vec::new(),
             next_stamp: 1,
             // The largest step of `k1` while a vertex is made consistent: one edge (risk-cost
             // below 1, a diagonal at most) plus one heuristic step.
@@ -512,22 +496,16 @@ impl DStarLite {
     fn initialize(&mut self) {
         for n in &mut self.nodes {
             n.g = INF;
-            n.slot = 0;
+            n.rhs = INF;
+            n.stamp = 0;
         }
-        self.slots.clear();
-        self.slots.push(Slot {
-            rhs: INF,
-            idx: u32::MAX,
-            stamp: 0,
-        });
-        self.free.clear();
         self.next_stamp = 1;
         self.queue.clear();
         self.km = 0.0;
         self.last = self.start;
         self.computed = false;
         let gi = self.goal as usize;
-        self.set_rhs(gi, 0.0);
+        self.nodes[gi].rhs = 0.0;
         let (gx, gy) = self.xy(gi);
         let k = self.key_at(gi, gx, gy);
         self.push(gi, k);
@@ -573,8 +551,6 @@ impl DStarLite {
     /// Bytes held by this search (per-cell records plus the queue's capacity).
     pub fn memory_bytes(&self) -> usize {
         self.nodes.capacity() * BYTES_PER_CELL
-            + self.slots.capacity() * BYTES_PER_QUEUED_CELL
-            + self.free.capacity() * std::mem::size_of::<u32>()
             + self.queue.capacity() * BYTES_PER_QUEUE_ENTRY
             + self.queue.fixed_bytes()
     }
@@ -601,7 +577,7 @@ impl DStarLite {
     /// The key of cell `i` at `(x, y)`.
     #[inline(always)]
     fn key_at(&self, i: usize, x: usize, y: usize) -> Key {
-        let m = self.key_min(i);
+        let m = self.nodes[i].key_min();
         Key(
             m + self.h_d(x.abs_diff(self.sx), y.abs_diff(self.sy)) + self.km,
             m,
@@ -615,97 +591,30 @@ impl DStarLite {
         }
         let st = self.next_stamp;
         self.next_stamp += 1;
-        let slot = self.nodes[i].slot;
-        debug_assert!(slot != 0, "only a cell with a slot is queued");
-        self.slots[slot as usize].stamp = st;
+        self.nodes[i].stamp = st;
         self.queue.push(Entry {
             key,
-            slot,
+            idx: i as u32,
             stamp: st,
         });
-    }
-
-    /// `rhs` of cell `i` (a deferred one as `-bound`): `g` for a cell without a slot.
-    #[inline(always)]
-    fn rhs(&self, i: usize) -> f64 {
-        let n = self.nodes[i];
-        if n.slot == 0 {
-            n.g
-        } else {
-            self.slots[n.slot as usize].rhs
-        }
-    }
-
-    /// `min(g, rhs)`, the key's base, with a deferred `rhs` taken at its bound: a lower bound
-    /// of the exact value, which is all a queued key must be.
-    #[inline(always)]
-    fn key_min(&self, i: usize) -> f64 {
-        let n = self.nodes[i];
-        if n.slot == 0 {
-            n.g
-        } else {
-            n.g.min(self.slots[n.slot as usize].rhs.abs())
-        }
-    }
-
-    /// Sets `rhs(i)`, giving the cell a slot if it has none and the value differs from `g`.
-    /// Always followed by an `update_vertex*`, which queues the cell or releases the slot.
-    #[inline(always)]
-    fn set_rhs(&mut self, i: usize, v: f64) {
-        let s = self.nodes[i].slot;
-        if s != 0 {
-            self.slots[s as usize].rhs = v;
-            return;
-        }
-        if v == self.nodes[i].g {
-            return;
-        }
-        let slot = Slot {
-            rhs: v,
-            idx: i as u32,
-            stamp: 0,
-        };
-        let s = match self.free.pop() {
-            Some(s) => {
-                self.slots[s as usize] = slot;
-                s
-            }
-            None => {
-                self.slots.push(slot);
-                (self.slots.len() - 1) as u32
-            }
-        };
-        self.nodes[i].slot = s;
-    }
-
-    /// Takes a consistent cell (`rhs == g`) out of the queue: its slot is freed, which
-    /// makes every entry pushed for it stale.
-    #[inline(always)]
-    fn release(&mut self, i: usize) {
-        let s = self.nodes[i].slot;
-        if s != 0 {
-            self.slots[s as usize].stamp = 0;
-            self.free.push(s);
-            self.nodes[i].slot = 0;
-        }
     }
 
     /// Stamps wrapped (after ~4e9 queue operations): keep only live entries, restamp them.
     #[cold]
     fn renumber(&mut self) {
-        let slots = &self.slots;
+        let nodes = &self.nodes;
         let live = self
             .queue
-            .take_all(|e| slots[e.slot as usize].stamp == e.stamp);
-        for sl in &mut self.slots {
-            sl.stamp = 0;
+            .take_all(|e| nodes[e.idx as usize].stamp == e.stamp);
+        for n in &mut self.nodes {
+            n.stamp = 0;
         }
         self.next_stamp = 1;
         let mut restamped = Vec::with_capacity(live.len());
         for mut e in live {
             e.stamp = self.next_stamp;
             self.next_stamp += 1;
-            self.slots[e.slot as usize].stamp = e.stamp;
+            self.nodes[e.idx as usize].stamp = e.stamp;
             restamped.push(e);
         }
         self.queue.rebuild(restamped);
@@ -714,12 +623,12 @@ impl DStarLite {
     /// The live top of the queue (stale entries are dropped on the way).
     #[inline]
     fn top(&mut self) -> Option<Entry> {
-        let slots = &self.slots;
+        let nodes = &self.nodes;
         while let Some(e) = self
             .queue
-            .peek_live(|e| slots[e.slot as usize].stamp == e.stamp)
+            .peek_live(|e| nodes[e.idx as usize].stamp == e.stamp)
         {
-            if self.slots[e.slot as usize].stamp == e.stamp {
+            if self.nodes[e.idx as usize].stamp == e.stamp {
                 return Some(e);
             }
             self.queue.pop();
@@ -802,16 +711,12 @@ impl DStarLite {
     #[inline]
     fn update_vertex(&mut self, i: usize, x: usize, y: usize) {
         let n = self.nodes[i];
-        if n.slot == 0 {
-            // Consistent and not queued.
-            return;
-        }
-        if n.g != self.slots[n.slot as usize].rhs {
+        if n.g != n.rhs {
             // Insert or update (lazy: a new entry with a new stamp supersedes the old one).
             let k = self.key_at(i, x, y);
             self.push(i, k);
-        } else {
-            self.release(i);
+        } else if n.stamp != 0 {
+            self.nodes[i].stamp = 0;
         }
     }
 
@@ -824,18 +729,14 @@ impl DStarLite {
     #[inline(always)]
     fn update_vertex_from(&mut self, i: usize, x: usize, y: usize, m_old: f64) {
         let n = self.nodes[i];
-        if n.slot == 0 {
-            return;
-        }
-        let sl = self.slots[n.slot as usize];
-        if n.g != sl.rhs {
-            if sl.stamp != 0 && n.g.min(sl.rhs.abs()) == m_old {
+        if n.g != n.rhs {
+            if n.stamp != 0 && n.key_min() == m_old {
                 return;
             }
             let k = self.key_at(i, x, y);
             self.push(i, k);
-        } else {
-            self.release(i);
+        } else if n.stamp != 0 {
+            self.nodes[i].stamp = 0;
         }
     }
 
@@ -911,12 +812,11 @@ impl DStarLite {
         let gi = self.goal as usize;
         for i in affected {
             let (x, y) = self.xy(i);
-            let m_old = self.key_min(i);
+            let n = self.nodes[i];
             if i != gi {
-                let v = self.best_rhs(i, x, y);
-                self.set_rhs(i, v);
+                self.nodes[i].rhs = self.best_rhs(i, x, y);
             }
-            self.update_vertex_from(i, x, y, m_old);
+            self.update_vertex_from(i, x, y, n.key_min());
         }
         Ok(())
     }
@@ -988,12 +888,11 @@ impl DStarLite {
                     continue;
                 }
                 let i = y * w + x;
-                let m_old = self.key_min(i);
+                let n = self.nodes[i];
                 if i != gi {
-                    let v = self.best_rhs(i, x, y);
-                    self.set_rhs(i, v);
+                    self.nodes[i].rhs = self.best_rhs(i, x, y);
                 }
-                self.update_vertex_from(i, x, y, m_old);
+                self.update_vertex_from(i, x, y, n.key_min());
             }
         }
         Ok(())
@@ -1010,27 +909,25 @@ impl DStarLite {
         let mut stats = ComputeStats::default();
         let mut until_check = budget.check_every.max(1);
         {
-            let slots = &self.slots;
+            let nodes = &self.nodes;
             self.queue
-                .rebase(|e| slots[e.slot as usize].stamp == e.stamp);
+                .rebase(|e| nodes[e.idx as usize].stamp == e.stamp);
         }
         while let Some(top) = self.top() {
             // key(s_start): h(s_start, s_start) = 0. A deferred rhs(s_start) is derived
             // here: the stop test needs it.
-            let ss = self.nodes[si].slot as usize;
-            if ss != 0 && self.slots[ss].rhs_unknown() {
+            if self.nodes[si].rhs_unknown() {
                 let (x, y) = (self.sx, self.sy);
-                let v = self.best_rhs(si, x, y);
-                self.slots[ss].rhs = v;
-                if v == self.nodes[si].g {
-                    self.release(si);
+                self.nodes[si].rhs = self.best_rhs(si, x, y);
+                if self.nodes[si].rhs == self.nodes[si].g {
+                    self.nodes[si].stamp = 0;
                     continue;
                 }
             }
-            let (gs, rs) = (self.nodes[si].g, self.rhs(si));
-            let ms = gs.min(rs);
+            let sn = self.nodes[si];
+            let ms = sn.g.min(sn.rhs);
             let k_start = Key(ms + self.km, ms);
-            if !(top.key.lt(&k_start) || rs > gs) {
+            if !(top.key.lt(&k_start) || sn.rhs > sn.g) {
                 break;
             }
             stats.expanded += 1;
@@ -1050,9 +947,7 @@ impl DStarLite {
                     });
                 }
             }
-            // A live entry: its slot is the cell's.
-            let us = top.slot as usize;
-            let u = self.slots[us].idx as usize;
+            let u = top.idx as usize;
             let (ux, uy) = self.xy(u);
             let k_new = self.key_at(u, ux, uy);
             self.queue.pop();
@@ -1061,9 +956,8 @@ impl DStarLite {
                 continue;
             }
             let m = self.moves(u, ux, uy);
-            let g_u = self.nodes[u].g;
-            let mut rhs_u = self.slots[us].rhs;
-            if self.slots[us].rhs_unknown() {
+            let mut nu = self.nodes[u];
+            if nu.rhs_unknown() {
                 // Deferred: derive rhs(u) now, from its successors' current g. Its entry's
                 // key came from a lower bound: if the exact key is higher, re-queue u with it.
                 let mut best = INF;
@@ -1073,53 +967,52 @@ impl DStarLite {
                         best = v;
                     }
                 }
-                rhs_u = best;
-                self.slots[us].rhs = best;
+                nu.rhs = best;
+                self.nodes[u].rhs = best;
                 let k_exact = self.key_at(u, ux, uy);
                 if top.key.lt(&k_exact) {
                     self.push(u, k_exact);
                     continue;
                 }
             }
-            if g_u > rhs_u {
+            if nu.g > nu.rhs {
                 // Over-consistent: settle it and relax its predecessors.
-                let gu = rhs_u;
+                let gu = nu.rhs;
                 self.nodes[u].g = gu;
-                self.release(u);
+                self.nodes[u].stamp = 0;
                 for &(s, sx, sy, c) in &m.to[..m.n] {
                     // Only a lowered rhs changes s: an unchanged vertex keeps its queue entry
                     // (still a lower bound), so no duplicate is pushed. A deferred rhs(s) is
                     // at least its bound: it is known again only if the new value is below
                     // the bound, and then it is that value; otherwise the bound still holds.
                     let v = c + gu;
-                    let r = self.rhs(s).abs();
+                    let ns = self.nodes[s];
+                    let r = ns.rhs.abs();
                     if s != gi && v < r {
-                        let m_old = self.nodes[s].g.min(r);
-                        self.set_rhs(s, v);
-                        self.update_vertex_from(s, sx, sy, m_old);
+                        self.nodes[s].rhs = v;
+                        self.update_vertex_from(s, sx, sy, ns.g.min(r));
                     }
                 }
-            } else if g_u < rhs_u {
+            } else if nu.g < nu.rhs {
                 // Under-consistent: raise it, and re-derive every vertex that relied on it.
-                // u keeps its slot (its rhs), out of the queue until `update_vertex` below.
-                let g_old = g_u;
+                let g_old = nu.g;
                 self.nodes[u].g = INF;
-                self.slots[us].stamp = 0;
+                self.nodes[u].stamp = 0;
                 for &(s, sx, sy, c) in &m.to[..m.n] {
                     // rhs(s) is a minimum, so `>=` holds exactly when u supplied it; other
                     // vertices did not change and keep their queue state. A deferred rhs(s)
                     // (negative) fails the test: it will be derived from the g of that time.
-                    let rs = self.rhs(s);
-                    if s != gi && rs >= c + g_old {
+                    let ns = self.nodes[s];
+                    if s != gi && ns.rhs >= c + g_old {
                         // rhs(s) only rises (u's g went up, no other successor of s changed):
                         // defer its derivation until s is popped (or its rhs is needed), with
                         // the old value as its bound, so that it is derived once, after the
                         // raise wave has passed its other successors, instead of once per
                         // raised neighbour it relied on. s's key, from min(g, bound), is
                         // unchanged: a lower bound of its new key, which the pop checks.
-                        let m_old = self.nodes[s].g.min(rs);
+                        let m_old = ns.g.min(ns.rhs);
                         if m_old < INF {
-                            self.set_rhs(s, -rs);
+                            self.nodes[s].rhs = -ns.rhs;
                             self.update_vertex_from(s, sx, sy, m_old);
                         }
                     }
@@ -1130,7 +1023,7 @@ impl DStarLite {
                 self.update_vertex(u, ux, uy);
             } else {
                 // A deferred rhs that turned out equal to g: consistent, nothing to do.
-                self.release(u);
+                self.nodes[u].stamp = 0;
             }
         }
         self.computed = true;
@@ -1146,7 +1039,8 @@ impl DStarLite {
         let (start, goal) = (self.start(), self.goal());
         let si = self.start as usize;
         let gi = self.goal as usize;
-        if self.key_min(si) == INF {
+        let sn = self.nodes[si];
+        if sn.key_min() == INF {
             return Err(DStarError::NoPath { start, goal });
         }
         let mut cells = vec![start];
@@ -1256,19 +1150,10 @@ mod tests {
                 a.update_rect(&g1, x0, y0, x1, y1).unwrap();
             }
             b.update_cells(&changed, &g1).unwrap();
-            let bits = |d: &DStarLite| -> Vec<(u64, u64, u32, u32, u32)> {
-                (0..d.nodes.len())
-                    .map(|i| {
-                        let n = d.nodes[i];
-                        let stamp = d.slots[n.slot as usize].stamp;
-                        (
-                            n.g.to_bits(),
-                            d.rhs(i).to_bits(),
-                            n.risk.to_bits(),
-                            n.slot,
-                            stamp,
-                        )
-                    })
+            let bits = |d: &DStarLite| -> Vec<(u64, u64, u32, u32)> {
+                d.nodes
+                    .iter()
+                    .map(|n| (n.g.to_bits(), n.rhs.to_bits(), n.risk.to_bits(), n.stamp))
                     .collect()
             };
             assert!(bits(&a) == bits(&b), "trial {trial}: states differ");
@@ -1385,8 +1270,7 @@ mod tests {
         ));
         d.compute_shortest_path(&Budget::unlimited()).unwrap();
         assert!(close(d.path().unwrap().cost, optimal(&g, s, t).unwrap()));
-        assert_eq!(BYTES_PER_CELL, 16);
-        assert_eq!(BYTES_PER_QUEUED_CELL, 16);
+        assert_eq!(BYTES_PER_CELL, 24);
         assert_eq!(BYTES_PER_QUEUE_ENTRY, 24);
         assert!(d.memory_bytes() >= 40 * 40 * BYTES_PER_CELL);
     }
@@ -1415,7 +1299,7 @@ mod tests {
                         key: Key(k1, k2),
                         // Unique ranks: equal ones could pop in either order from either
                         // queue, and the stamps (stale or live) would then differ.
-                        slot: step,
+                        idx: step,
                         stamp: rng.below(1000) as u32,
                     };
                     q.push(e);
