@@ -173,34 +173,47 @@ pub fn exact_cost_up_to(grid: &RiskGrid, p: Point, q: Point, limit: f64) -> Opti
     }
     let du = u1 - u0;
     let dw = w1 - w0;
-    // Breakpoints where the segment crosses a column or row line, merged in order.
-    let next_t = |a0: f64, da: f64, t: f64| -> f64 {
+    // Breakpoints where the segment crosses a column or row line, merged in order. Each axis
+    // keeps the next line it will cross as an integer and the parameter `t` of that
+    // crossing, `(line - a0) / da`; only the axis (or both, at a corner) that was crossed
+    // moves on. A crossing within 1e-15 of the current `t` is skipped (a rounding artefact
+    // of landing on the line just crossed).
+    let first = |a0: f64, da: f64| -> (f64, f64, f64) {
         if da.abs() < 1e-15 {
-            return f64::INFINITY;
+            return (0.0, 0.0, f64::INFINITY);
         }
-        let a = a0 + da * t;
-        // floor(a) + 1 or ceil(a) - 1; `a` lies on the map (checked above), far below 2^53,
-        // so the integer round trip is exact.
-        let nxt = if da > 0.0 {
-            floor_to_i64(a) as f64 + 1.0
+        // floor(a0) + 1 or ceil(a0) - 1; `a0` lies on the map (checked above), far below
+        // 2^53, so the integer round trip is exact.
+        let (line, step) = if da > 0.0 {
+            (floor_to_i64(a0) as f64 + 1.0, 1.0)
         } else {
-            -(floor_to_i64(-a) as f64) - 1.0
+            (-(floor_to_i64(-a0) as f64) - 1.0, -1.0)
         };
-        let tn = (nxt - a0) / da;
-        // Guard against rounding leaving us on the same line.
+        let tn = (line - a0) / da;
+        if tn <= 1e-15 {
+            (line + step, step, (line + step - a0) / da)
+        } else {
+            (line, step, tn)
+        }
+    };
+    let advance = |a0: f64, da: f64, line: &mut f64, step: f64, t: f64| -> f64 {
+        *line += step;
+        let tn = (*line - a0) / da;
         if tn <= t + 1e-15 {
-            let nxt2 = if da > 0.0 { nxt + 1.0 } else { nxt - 1.0 };
-            (nxt2 - a0) / da
+            *line += step;
+            (*line - a0) / da
         } else {
             tn
         }
     };
+    let (mut line_u, step_u, mut tu) = first(u0, du);
+    let (mut line_w, step_w, mut tw) = first(w0, dw);
     let mut t = 0.0;
     let mut total = 0.0;
     let w = grid.width() as i64;
     let h = grid.height() as i64;
     while t < 1.0 {
-        let tn = next_t(u0, du, t).min(next_t(w0, dw, t)).min(1.0);
+        let tn = tu.min(tw).min(1.0);
         let tm = 0.5 * (t + tn);
         let cu = floor_to_i64(u0 + du * tm).clamp(0, w - 1);
         let cw = floor_to_i64(w0 + dw * tm).clamp(0, h - 1);
@@ -208,6 +221,12 @@ pub fn exact_cost_up_to(grid: &RiskGrid, p: Point, q: Point, limit: f64) -> Opti
         t = tn;
         if total > limit {
             break;
+        }
+        if tu <= t {
+            tu = advance(u0, du, &mut line_u, step_u, t);
+        }
+        if tw <= t {
+            tw = advance(w0, dw, &mut line_w, step_w, t);
         }
     }
     Some(total)
@@ -317,6 +336,92 @@ mod tests {
             });
             assert_eq!((ok2, &got), (ok, &want), "{p:?} -> {q:?}");
         }
+    }
+
+    /// The cost walk as it was first written: both axes' next crossing recomputed from the
+    /// current point at every step. The reference for the walk that keeps each axis's next
+    /// line as a counter.
+    fn exact_cost_reference(grid: &RiskGrid, p: Point, q: Point) -> Option<f64> {
+        let (u0, w0) = to_uw(grid, p);
+        let (u1, w1) = to_uw(grid, q);
+        let (wd, hd) = (grid.width() as f64, grid.height() as f64);
+        let inside = |u: f64, w: f64| {
+            u >= -TOUCH_EPS && w >= -TOUCH_EPS && u <= wd + TOUCH_EPS && w <= hd + TOUCH_EPS
+        };
+        if !(inside(u0, w0) && inside(u1, w1)) {
+            return None;
+        }
+        let len = p.dist(q);
+        if len == 0.0 {
+            return Some(0.0);
+        }
+        let (du, dw) = (u1 - u0, w1 - w0);
+        let next_t = |a0: f64, da: f64, t: f64| -> f64 {
+            if da.abs() < 1e-15 {
+                return f64::INFINITY;
+            }
+            let a = a0 + da * t;
+            let nxt = if da > 0.0 {
+                a.floor() + 1.0
+            } else {
+                -((-a).floor()) - 1.0
+            };
+            let tn = (nxt - a0) / da;
+            if tn <= t + 1e-15 {
+                (if da > 0.0 { nxt + 1.0 } else { nxt - 1.0 } - a0) / da
+            } else {
+                tn
+            }
+        };
+        let (mut t, mut total) = (0.0, 0.0);
+        let (w, h) = (grid.width() as i64, grid.height() as i64);
+        while t < 1.0 {
+            let tn = next_t(u0, du, t).min(next_t(w0, dw, t)).min(1.0);
+            let tm = 0.5 * (t + tn);
+            let cu = ((u0 + du * tm).floor() as i64).clamp(0, w - 1);
+            let cw = ((w0 + dw * tm).floor() as i64).clamp(0, h - 1);
+            total += grid.risk(Cell::new(cu as u32, cw as u32)) * (tn - t) * len;
+            t = tn;
+        }
+        Some(total)
+    }
+
+    /// The counter walk gives the reference walk's cost: bit for bit on almost every
+    /// segment, and within rounding (1e-12 relative) on the few whose crossings fall within
+    /// an ulp of each other (corners), on random segments, segments along cell lines and
+    /// through corners, and segments from outside the map.
+    #[test]
+    fn cost_walk_matches_the_reference_walk() {
+        let (w, h) = (40u32, 30u32);
+        let mut rng = crate::rng::SplitMix64::new(19);
+        let vals: Vec<f32> = (0..w * h).map(|_| rng.range_f64(0.0, 1.0) as f32).collect();
+        let g = RiskGrid::new(w, h, 2.5, 0.01, vals).unwrap();
+        let coord = |rng: &mut crate::rng::SplitMix64, max: f64| match rng.below(4) {
+            0 => rng.range_f64(-0.5, max + 0.5),
+            1 => (rng.below((max / 2.5) as u64 + 1) as f64) * 2.5,
+            2 => rng.below((max / 2.5) as u64) as f64 * 2.5 + 1.25,
+            _ => rng.range_f64(0.0, max),
+        };
+        let (mut same_bits, mut n) = (0usize, 0usize);
+        for _ in 0..50_000 {
+            let p = Point::new(coord(&mut rng, 100.0), coord(&mut rng, 75.0));
+            let q = Point::new(coord(&mut rng, 100.0), coord(&mut rng, 75.0));
+            let want = exact_cost_reference(&g, p, q);
+            let got = exact_cost(&g, p, q);
+            match (got, want) {
+                (Some(a), Some(b)) => {
+                    n += 1;
+                    same_bits += usize::from(a.to_bits() == b.to_bits());
+                    assert!(
+                        (a - b).abs() <= 1e-12 * b.max(1.0),
+                        "{p:?} -> {q:?}: {a} against {b}"
+                    );
+                }
+                (a, b) => assert_eq!(a, b, "{p:?} -> {q:?}"),
+            }
+        }
+        assert!(n > 10_000, "{n} segments on the map");
+        assert!(same_bits * 100 >= n * 99, "{same_bits} of {n} bit for bit");
     }
 
     /// The bounded walk decides `cost <= limit` exactly as the full one, and returns the
