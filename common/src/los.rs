@@ -25,6 +25,18 @@ fn to_uw(grid: &RiskGrid, p: Point) -> (f64, f64) {
     (p.x_m / cs, grid.height() as f64 - p.y_m / cs)
 }
 
+/// Both ends of `p -> q` in continuous grid coordinates, `None` unless both lie on the map
+/// (within `TOUCH_EPS` cells of it; NaN and infinite coordinates are off it).
+#[inline]
+fn ends_on_map(grid: &RiskGrid, p: Point, q: Point) -> Option<((f64, f64), (f64, f64))> {
+    let (wd, hd) = (grid.width() as f64, grid.height() as f64);
+    let inside = |(u, w): (f64, f64)| {
+        u >= -TOUCH_EPS && w >= -TOUCH_EPS && u <= wd + TOUCH_EPS && w <= hd + TOUCH_EPS
+    };
+    let (a, b) = (to_uw(grid, p), to_uw(grid, q));
+    (inside(a) && inside(b)).then_some((a, b))
+}
+
 /// Calls `f` for every cell whose closed square the segment `p -> q` touches, in order along
 /// the segment. Returns `false` (early) if the segment leaves the map or `f` returns `false`.
 pub fn for_each_touched_cell(
@@ -33,18 +45,9 @@ pub fn for_each_touched_cell(
     q: Point,
     mut f: impl FnMut(Cell) -> bool,
 ) -> bool {
-    let (u0, w0) = to_uw(grid, p);
-    let (u1, w1) = to_uw(grid, q);
-    let (wd, hd) = (grid.width() as f64, grid.height() as f64);
-    let out = |u: f64, w: f64| {
-        u < -TOUCH_EPS || w < -TOUCH_EPS || u > wd + TOUCH_EPS || w > hd + TOUCH_EPS
-    };
-    if !(u0.is_finite() && w0.is_finite() && u1.is_finite() && w1.is_finite())
-        || out(u0, w0)
-        || out(u1, w1)
-    {
+    let Some(((u0, w0), (u1, w1))) = ends_on_map(grid, p, q) else {
         return false;
-    }
+    };
     let du = u1 - u0;
     let dw = w1 - w0;
     let c_first = floor_to_i64(u0.min(u1) - TOUCH_EPS);
@@ -158,15 +161,7 @@ pub fn exact_cost(grid: &RiskGrid, p: Point, q: Point) -> Option<f64> {
 /// shortcut is cheaper than the stretch it replaces, and most rejected probes are rejected
 /// within their first cells.
 pub fn exact_cost_up_to(grid: &RiskGrid, p: Point, q: Point, limit: f64) -> Option<f64> {
-    let (u0, w0) = to_uw(grid, p);
-    let (u1, w1) = to_uw(grid, q);
-    let (wd, hd) = (grid.width() as f64, grid.height() as f64);
-    let inside = |u: f64, w: f64| {
-        u >= -TOUCH_EPS && w >= -TOUCH_EPS && u <= wd + TOUCH_EPS && w <= hd + TOUCH_EPS
-    };
-    if !(inside(u0, w0) && inside(u1, w1)) {
-        return None;
-    }
+    let ((u0, w0), (u1, w1)) = ends_on_map(grid, p, q)?;
     let len = p.dist(q);
     if len == 0.0 {
         return Some(0.0);
@@ -342,15 +337,7 @@ mod tests {
     /// current point at every step. The reference for the walk that keeps each axis's next
     /// line as a counter.
     fn exact_cost_reference(grid: &RiskGrid, p: Point, q: Point) -> Option<f64> {
-        let (u0, w0) = to_uw(grid, p);
-        let (u1, w1) = to_uw(grid, q);
-        let (wd, hd) = (grid.width() as f64, grid.height() as f64);
-        let inside = |u: f64, w: f64| {
-            u >= -TOUCH_EPS && w >= -TOUCH_EPS && u <= wd + TOUCH_EPS && w <= hd + TOUCH_EPS
-        };
-        if !(inside(u0, w0) && inside(u1, w1)) {
-            return None;
-        }
+        let ((u0, w0), (u1, w1)) = ends_on_map(grid, p, q)?;
         let len = p.dist(q);
         if len == 0.0 {
             return Some(0.0);

@@ -442,6 +442,34 @@ fn corner(m: &VersionedMap, radius_m: f64) -> (Vec<Point>, common::smooth::Traje
     (pts, traj)
 }
 
+/// A cell the curve passes over but the polyline `pts` does not.
+fn under_curve_off_polyline(
+    m: &VersionedMap,
+    pts: &[Point],
+    traj: &common::smooth::Trajectory,
+) -> Cell {
+    let on_polyline = common::los::polyline_cells(&m.grid, pts);
+    traj.sample(1.0)
+        .into_iter()
+        .filter_map(|p| m.grid.cell_at(p.point()))
+        .find(|c| !on_polyline.contains(c))
+        .expect("the curve leaves the polyline's cells")
+}
+
+/// The UAV ids and revisions of `ups`, in order.
+fn revisions(ups: &[PathUpdate]) -> Vec<(&str, u64)> {
+    ups.iter()
+        .map(|u| (u.uav_id.as_str(), u.revision))
+        .collect()
+}
+
+/// [`revisions`] with each update's reason.
+fn revisions_and_reasons(ups: &[PathUpdate]) -> Vec<(&str, u64, PathReason)> {
+    ups.iter()
+        .map(|u| (u.uav_id.as_str(), u.revision, u.reason))
+        .collect()
+}
+
 /// Holds UAV "a" on [`corner`] with `radius_m`. Returns the polyline and the curve.
 fn hold_corner(
     m: &VersionedMap,
@@ -482,13 +510,7 @@ fn a_change_under_the_curve_but_off_the_polyline_is_smoothed_again() {
     let mut m = map();
     let mut fleet = Fleet::new(cfg(), 0);
     let (pts, traj) = hold_corner(&m, &mut fleet, 30.0);
-    let on_polyline = common::los::polyline_cells(&m.grid, &pts);
-    let under_curve = traj
-        .sample(1.0)
-        .into_iter()
-        .filter_map(|p| m.grid.cell_at(p.point()))
-        .find(|c| !on_polyline.contains(c))
-        .expect("the curve leaves the polyline's cells");
+    let under_curve = under_curve_off_polyline(&m, &pts, &traj);
     let diff = m
         .apply(&block(&m, under_curve.x, under_curve.y, 1, 1))
         .unwrap();
@@ -635,11 +657,7 @@ fn a_panicking_repair_falls_back_to_a_full_replan() {
             );
             let ups = change_with_panics(&mut fleet, &m, Some(&diff), &[("a", &[Attempt::First])]);
             let calm_ups = calm.on_map_change(&m, &diff, &At(0.0));
-            let got: Vec<(&str, u64)> = ups
-                .iter()
-                .map(|u| (u.uav_id.as_str(), u.revision))
-                .collect();
-            assert_eq!(got, [("a", 4), ("b", 5)], "{what}");
+            assert_eq!(revisions(&ups), [("a", 4), ("b", 5)], "{what}");
             // A: a full riskA* replan from its predicted position, clear of the new cells.
             let a = &ups[0];
             assert_eq!(a.reason, PathReason::RepairedFull, "{what}");
@@ -693,11 +711,7 @@ fn a_panicking_fallback_holds_the_uav_and_the_fleet_goes_on() {
                 &[("a", &[Attempt::First, Attempt::Full])],
             );
             let calm_ups = calm.on_map_change(&m, &diff, &At(0.0));
-            let got: Vec<(&str, u64)> = ups
-                .iter()
-                .map(|u| (u.uav_id.as_str(), u.revision))
-                .collect();
-            assert_eq!(got, [("a", 4), ("b", 5)], "{what}");
+            assert_eq!(revisions(&ups), [("a", 4), ("b", 5)], "{what}");
             // A: told to hold at its predicted position, as when no path exists.
             assert_eq!(ups[0].reason, PathReason::NoPath, "{what}");
             assert_eq!(ups[0].path.waypoints, [Point::new(60.0, 205.0)], "{what}");
@@ -763,12 +777,8 @@ fn a_panicking_replan_on_a_new_map_is_retried_then_holds() {
             ("b", &[Attempt::First, Attempt::Full]),
         ],
     );
-    let got: Vec<(&str, u64, PathReason)> = ups
-        .iter()
-        .map(|u| (u.uav_id.as_str(), u.revision, u.reason))
-        .collect();
     assert_eq!(
-        got,
+        revisions_and_reasons(&ups),
         [
             ("a", 4, PathReason::Resynced),
             ("b", 5, PathReason::NoPath),
@@ -897,12 +907,8 @@ fn a_failed_repair_and_full_replan_hold_the_uav_until_the_next_change() {
         fleet.cfg.max_expansions = 10;
         let diff = m.apply(&panic_block(&m)).unwrap();
         let ups = fleet.on_map_change(&m, &diff, &At(0.0));
-        let got: Vec<(&str, u64, PathReason)> = ups
-            .iter()
-            .map(|u| (u.uav_id.as_str(), u.revision, u.reason))
-            .collect();
         assert_eq!(
-            got,
+            revisions_and_reasons(&ups),
             [("a", 4, PathReason::NoPath), ("b", 5, PathReason::NoPath)],
             "{what}"
         );
@@ -924,12 +930,8 @@ fn a_failed_repair_and_full_replan_hold_the_uav_until_the_next_change() {
         fleet.cfg.max_expansions = u64::MAX;
         let diff = m.apply(&block(&m, 3, 38, 1, 1)).unwrap();
         let ups = fleet.on_map_change(&m, &diff, &At(0.0));
-        let got: Vec<(&str, u64, PathReason)> = ups
-            .iter()
-            .map(|u| (u.uav_id.as_str(), u.revision, u.reason))
-            .collect();
         assert_eq!(
-            got,
+            revisions_and_reasons(&ups),
             [
                 ("a", 6, PathReason::RepairedFull),
                 ("b", 7, PathReason::RepairedFull)
@@ -1028,13 +1030,7 @@ fn a_failed_repair_keeps_a_path_that_is_still_clear() {
 fn a_failed_repair_does_not_keep_a_curve_that_crosses_new_no_fly_cells() {
     let m0 = map();
     let (pts, traj) = corner(&m0, 30.0);
-    let on_polyline = common::los::polyline_cells(&m0.grid, &pts);
-    let under_curve = traj
-        .sample(1.0)
-        .into_iter()
-        .filter_map(|p| m0.grid.cell_at(p.point()))
-        .find(|c| !on_polyline.contains(c))
-        .expect("the curve leaves the polyline's cells");
+    let under_curve = under_curve_off_polyline(&m0, &pts, &traj);
     let mut m = m0.clone();
     let diff = m
         .apply(&block(&m0, under_curve.x, under_curve.y, 1, 1))
