@@ -8,14 +8,18 @@
 //! path therefore costs exactly what a full riskA* with `k <= 1` finds on the new map (the
 //! property tests in `common/tests/repair_props.rs` check it).
 //!
-//! **Heuristic.** `h(a, b) = r_floor * cs * octile(a, b)`, with `r_floor` the grid's `r_min`
-//! floor (every flyable value is floored to it, [`RiskGrid::new`]). Every edge costs at least
-//! `r_floor` times its length and octile distance is the shortest 8-connected length, so `h`
-//! is consistent and obeys the triangle inequality, which D* Lite needs for `k_m`. We do not
-//! use Eq. 11's `r_c,min` (the smallest value actually present): a drop of risk anywhere
-//! (a third of the campaign's changes) can lower it down to the floor, and a heuristic that
-//! falls makes the queued keys overestimates, which forces a restart. If a new grid has a
-//! *lower* floor the search is restarted ([`DStarLite::update_cells`]).
+//! **Heuristic.** `h(a, b) = w * cs * octile(a, b)`, with the weight `w` a lower bound of
+//! every flyable risk-cost in the search's snapshot: at the start the map's `r_c,min` (the
+//! smallest flyable value present, as Eq. 11 uses it), lowered when a change brings a smaller
+//! one. Every edge costs at least `w` times its length and octile distance is the shortest
+//! 8-connected length, so `h` is consistent and obeys the triangle inequality, which D* Lite
+//! needs for `k_m`. A weight that falls would make queued keys overestimates; instead of
+//! restarting the search, [`DStarLite::update_cells`] then re-keys the queue: `g` and `rhs`
+//! are costs to the goal and do not depend on `h`, only the keys (the queue's order) do, so
+//! recomputing every queued key with the new weight (and `k_m = 0`) gives a state the search
+//! continues from. (The weight is never raised: a rise of the smallest cell would need a
+//! scan of the map to notice.) Compared with the risk floor `r_min` as the weight (0.01
+//! where the cells start at 0.02), the repairs explore less: see `docs/benchmarks.md`.
 //!
 //! **Known traps** (see `shared/design/planning-anchors.md` §1.2), and what we do:
 //! - `k_m` when the start moves: [`DStarLite::move_start`] adds `h(s_last, s_start)` to `k_m`
@@ -66,13 +70,12 @@ use crate::search::{Budget, FastDiv};
 const SQRT2: f64 = std::f64::consts::SQRT_2;
 const INF: f64 = f64::INFINITY;
 
-/// The heuristic's risk floor: the grid's `r_min` as the cells store it (`f32`, which rounds
-/// 0.01 *down* to 0.0099999998), shaved by one part in 10^9 so that `h` never exceeds the
-/// cheapest edge by a rounding error. An `h` that overestimates by even one ulp breaks D* Lite's
-/// consistency argument: repaired searches were seen to leave stale `g` chains that the path
-/// extraction then circled in.
-fn heuristic_floor(grid: &RiskGrid) -> f64 {
-    (grid.r_min() as f32 as f64) * (1.0 - 1e-9)
+/// The heuristic's weight for a smallest flyable risk-cost `r` (as the cells store it, `f32`),
+/// shaved by one part in 10^9 so that `h` never exceeds the cheapest edge by a rounding error.
+/// An `h` that overestimates by even one ulp breaks D* Lite's consistency argument: repaired
+/// searches were seen to leave stale `g` chains that the path extraction then circled in.
+fn heuristic_weight(r: f64) -> f64 {
+    (r as f32 as f64) * (1.0 - 1e-9)
 }
 
 /// Bytes of per-cell state (see the module docs).
@@ -422,7 +425,7 @@ pub struct DStarLite {
     width: u32,
     height: u32,
     cs: f64,
-    /// Heuristic risk floor (the grid's `r_min`).
+    /// Heuristic weight: a lower bound of every flyable risk-cost of the snapshot.
     h_floor: f64,
     nodes: Vec<Node>,
     next_stamp: u32,
@@ -444,7 +447,7 @@ impl DStarLite {
     /// until [`compute_shortest_path`](Self::compute_shortest_path).
     pub fn new(grid: &RiskGrid, start: Cell, goal: Cell) -> Result<Self, DStarError> {
         let cs = grid.cell_size_m();
-        let h_floor = heuristic_floor(grid);
+        let h_floor = heuristic_weight(grid.min_flyable_risk());
         let mut s = Self {
             width: grid.width(),
             height: grid.height(),
@@ -740,6 +743,34 @@ impl DStarLite {
         }
     }
 
+    /// Keeps the heuristic's weight a lower bound of the snapshot's flyable risk-costs after
+    /// a change whose smallest new value is `lowest`. If the weight has to fall, every queued
+    /// key is recomputed with it (and `k_m` restarts at 0): the old keys would overestimate,
+    /// while `g` and `rhs`, costs to the goal, hold whatever the heuristic. Call it after the
+    /// new values are in the snapshot and before any vertex is updated.
+    fn lower_weight(&mut self, lowest: f32) {
+        if lowest >= NO_FLY {
+            return;
+        }
+        let w = heuristic_weight(lowest as f64);
+        if w >= self.h_floor {
+            return;
+        }
+        self.h_floor = w;
+        self.km = 0.0;
+        self.last = self.start;
+        let nodes = &self.nodes;
+        let mut live = self
+            .queue
+            .take_all(|e| nodes[e.idx as usize].stamp == e.stamp);
+        for e in &mut live {
+            let i = e.idx as usize;
+            let (x, y) = self.xy(i);
+            e.key = self.key_at(i, x, y);
+        }
+        self.queue.rebuild(live);
+    }
+
     /// Moves the start (the UAV's cell). Adds `h(s_last, s_start)` to `k_m` at once so that
     /// every key already queued stays a lower bound.
     pub fn move_start(&mut self, cell: Cell) -> Result<(), DStarError> {
@@ -760,8 +791,8 @@ impl DStarLite {
     /// and as a side cell it can block its neighbours' diagonals). Cells not listed are not
     /// read. Call [`move_start`](Self::move_start) first when the UAV has moved.
     ///
-    /// If `new_grid`'s `r_min` floor is lower than the one the heuristic was built on, the
-    /// heuristic would overestimate: the search is restarted from scratch on the new values.
+    /// A changed cell whose new value is below the heuristic's weight lowers the weight, and
+    /// the queue is re-keyed with it (not a restart; see the module docs).
     pub fn update_cells(
         &mut self,
         changed: &[Cell],
@@ -777,24 +808,19 @@ impl DStarLite {
         }
         let vals = new_grid.values();
         let mut touched: Vec<usize> = Vec::with_capacity(changed.len());
+        let mut lowest = NO_FLY;
         for &c in changed {
             let i = self.check(c)? as usize;
             if self.nodes[i].risk != vals[i] {
                 self.nodes[i].risk = vals[i];
+                lowest = lowest.min(vals[i]);
                 touched.push(i);
             }
-        }
-        if heuristic_floor(new_grid) < self.h_floor {
-            self.h_floor = heuristic_floor(new_grid);
-            for (n, &v) in self.nodes.iter_mut().zip(vals) {
-                n.risk = v;
-            }
-            self.initialize();
-            return Ok(());
         }
         if touched.is_empty() {
             return Ok(());
         }
+        self.lower_weight(lowest);
         self.computed = false;
         // All new values are in before any rhs is recomputed.
         let (w, h) = (self.width as usize, self.height as usize);
@@ -844,10 +870,6 @@ impl DStarLite {
         let vals = new_grid.values();
         let x1 = x1.min(self.width - 1);
         let y1 = y1.min(self.height - 1);
-        if heuristic_floor(new_grid) < self.h_floor {
-            // A restart: `update_cells` takes the whole new map.
-            return self.update_cells(&[self.start()], new_grid);
-        }
         if x0 > x1 || y0 > y1 {
             return Ok(());
         }
@@ -861,11 +883,13 @@ impl DStarLite {
         let pw = x1 - x0 + 1;
         let mut mask = vec![false; pw * (y1 - y0 + 1)];
         let (mut bx0, mut by0, mut bx1, mut by1) = (usize::MAX, usize::MAX, 0, 0);
+        let mut lowest = NO_FLY;
         for y in y0..=y1 {
             for x in x0..=x1 {
                 let i = y * w + x;
                 if self.nodes[i].risk != vals[i] {
                     self.nodes[i].risk = vals[i];
+                    lowest = lowest.min(vals[i]);
                     mask[(y - y0) * pw + (x - x0)] = true;
                     (bx0, by0, bx1, by1) = (bx0.min(x), by0.min(y), bx1.max(x), by1.max(y));
                 }
@@ -874,6 +898,7 @@ impl DStarLite {
         if bx0 == usize::MAX {
             return Ok(());
         }
+        self.lower_weight(lowest);
         self.computed = false;
         let changed_at = |x: usize, y: usize| {
             (x0..=x1).contains(&x) && (y0..=y1).contains(&y) && mask[(y - y0) * pw + (x - x0)]
@@ -1406,5 +1431,132 @@ mod tests {
                 d.compute_shortest_path(&Budget::unlimited()).unwrap();
             }
         }
+    }
+
+    /// Drops below the heuristic's weight: the weight falls and the queue is re-keyed (no
+    /// restart), and every repair stays optimal. The cells start at 0.3 or more, so the
+    /// weight starts well above the 0.01 floor and falls in several steps; some repairs go
+    /// through `update_rect`, some through `update_cells`, and the start moves in between.
+    #[test]
+    fn falling_weight_rekeys_and_stays_optimal() {
+        let mut rng = crate::rng::SplitMix64::new(33);
+        let mut falls = 0;
+        let mut rekeyed_nonempty = 0;
+        for run in 0..16u32 {
+            let (w, h) = (64u32, 48u32);
+            let v: Vec<f32> = (0..w * h)
+                .map(|_| {
+                    if rng.below(12) == 0 {
+                        1.0
+                    } else {
+                        rng.range_f64(0.3, 0.9) as f32
+                    }
+                })
+                .collect();
+            let mut g = RiskGrid::new(w, h, 5.0, 0.01, v).unwrap();
+            let free = |g: &RiskGrid, rng: &mut crate::rng::SplitMix64| loop {
+                let c = Cell::new(rng.below(w as u64) as u32, rng.below(h as u64) as u32);
+                if !g.is_no_fly(c) {
+                    break c;
+                }
+            };
+            let start = free(&g, &mut rng);
+            let goal = free(&g, &mut rng);
+            let mut d = DStarLite::new(&g, start, goal).unwrap();
+            assert!(d.h_floor > 0.29 && d.h_floor <= g.min_flyable_risk());
+            d.compute_shortest_path(&Budget::unlimited()).unwrap();
+            for step in 0..12 {
+                let here = d.start();
+                match (d.path(), optimal(&g, here, goal)) {
+                    (Ok(p), Some(c)) => {
+                        assert!(close(p.cost, c), "run {run} step {step}: {} vs {c}", p.cost);
+                        crate::path::validate_grid_path(&g, &p.cells).unwrap();
+                        let adv = rng.below(p.cells.len().min(8) as u64) as usize;
+                        d.move_start(p.cells[adv]).unwrap();
+                    }
+                    (Err(DStarError::NoPath { .. }), None) => {}
+                    other => panic!("run {run} step {step}: {other:?}"),
+                }
+                let here = d.start();
+                let (cx, cy) = (rng.below(w as u64) as u32, rng.below(h as u64) as u32);
+                let r = 1 + rng.below(5) as u32;
+                let kind = rng.below(3);
+                let (x0, y0) = (cx.saturating_sub(r), cy.saturating_sub(r));
+                let (x1, y1) = ((cx + r).min(w - 1), (cy + r).min(h - 1));
+                let mut changed = Vec::new();
+                for y in y0..=y1 {
+                    for x in x0..=x1 {
+                        let c = Cell::new(x, y);
+                        if c == here || c == goal {
+                            continue;
+                        }
+                        let old = g.risk(c) as f32;
+                        let new = match kind {
+                            0 => 1.0,
+                            1 if old < 1.0 => (old + 0.4).min(0.95),
+                            _ if old < 1.0 => old * 0.45,
+                            _ => old,
+                        };
+                        g.set(c, new).unwrap();
+                        changed.push(c);
+                    }
+                }
+                let before = d.h_floor;
+                let queued = d.queue_len();
+                if step % 2 == 0 {
+                    d.update_rect(&g, x0, y0, x1, y1).unwrap();
+                } else {
+                    d.update_cells(&changed, &g).unwrap();
+                }
+                if d.h_floor < before {
+                    falls += 1;
+                    rekeyed_nonempty += (queued > 0) as u32;
+                }
+                // The weight stays a lower bound of every flyable cell.
+                let min = g
+                    .values()
+                    .iter()
+                    .filter(|&&v| v < NO_FLY)
+                    .fold(f32::MAX, |m, &v| m.min(v));
+                assert!(d.h_floor <= min as f64, "run {run} step {step}");
+                d.compute_shortest_path(&Budget::unlimited()).unwrap();
+            }
+        }
+        assert!(falls >= 20, "the weight fell only {falls} times");
+        assert!(
+            rekeyed_nonempty >= 10,
+            "{rekeyed_nonempty} re-keys of a non-empty queue"
+        );
+    }
+
+    /// A drop far below the weight, beside a search whose heuristic was exact (uniform risk):
+    /// the first search is a thin band along the straight line, and the cheap detour through
+    /// the dropped strip is found only if the band's queued keys, computed with the old
+    /// weight, are recomputed with the new one (without it the repair stops at once with the
+    /// old, now far dearer path).
+    #[test]
+    fn a_drop_beside_the_line_is_found_through_the_rekeyed_frontier() {
+        let (w, h) = (80u32, 20u32);
+        let g0 = RiskGrid::new(w, h, 5.0, 0.01, vec![0.5; (w * h) as usize]).unwrap();
+        let (start, goal) = (Cell::new(2, 12), Cell::new(77, 12));
+        let mut d = DStarLite::new(&g0, start, goal).unwrap();
+        d.compute_shortest_path(&Budget::unlimited()).unwrap();
+        let old = d.path().unwrap().cost;
+        let mut g1 = g0.clone();
+        for y in 0..4 {
+            for x in 6..74 {
+                g1.set(Cell::new(x, y), 0.02).unwrap();
+            }
+        }
+        d.update_rect(&g1, 6, 0, 73, 3).unwrap();
+        assert!(d.h_floor < 0.021, "weight {}", d.h_floor);
+        d.compute_shortest_path(&Budget::unlimited()).unwrap();
+        let want = optimal(&g1, start, goal).unwrap();
+        let got = d.path().unwrap();
+        assert!(
+            want < 0.5 * old,
+            "the detour is the point of this test: {want} vs {old}"
+        );
+        assert!(close(got.cost, want), "{} vs {want}", got.cost);
     }
 }
