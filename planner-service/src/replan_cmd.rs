@@ -380,6 +380,11 @@ pub struct ReplanBenchArgs {
     /// Print one line per sample on stderr (kind, outcome, branches, ratios, times).
     #[arg(long)]
     pub per_sample: bool,
+    /// Time every method this many times per sample and keep its fastest run (each run
+    /// repeats the same work from the same state and must give the same path; the minimum
+    /// filters out the moments the scheduler gave the core to something else).
+    #[arg(long, value_name = "N", default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..=20))]
+    pub reps: u32,
     /// Change kinds to draw from (comma separated): risk_blob, no_fly_rect, risk_drop.
     #[arg(
         long,
@@ -442,6 +447,18 @@ pub fn synthetic_grid(w: u32, h: u32, cell_size_m: f64, seed: u64) -> anyhow::Re
         by += bh + 1;
     }
     Ok(RiskGrid::new(w, h, cell_size_m, 0.01, v)?)
+}
+
+/// Checks that a repeated timing run gave the same cost as the runs before it (`prev`: the
+/// cost of the earlier runs, `None` before the first).
+fn same_cost(prev: &mut Option<Option<f64>>, cost: Option<f64>, what: &str) -> anyhow::Result<()> {
+    if let Some(p) = *prev
+        && p != cost
+    {
+        bail!("{what}: a repeated run gave cost {cost:?} after {p:?}");
+    }
+    *prev = Some(cost);
+    Ok(())
 }
 
 #[derive(Debug, Default, Clone)]
@@ -636,21 +653,32 @@ pub fn run_bench(args: ReplanBenchArgs) -> anyhow::Result<ExitCode> {
 
         // Reference: full riskA* from the position on the new map, then post-optimization.
         progress.show(done, "riskA* (reference)");
-        let t = Instant::now();
-        let ref_grid = reference.search(
-            new,
-            pos_cell,
-            goal,
-            &opts.plan,
-            &Everywhere,
-            &Budget::unlimited(),
-        );
-        let t_search = t.elapsed().as_secs_f64() * 1e3;
-        let ref_po = ref_grid
-            .as_ref()
-            .ok()
-            .map(|gp| repair::finish_grid_path(new, pos, gp, &opts));
-        let t_full = t.elapsed().as_secs_f64() * 1e3;
+        let (mut t_search, mut t_full) = (f64::INFINITY, f64::INFINITY);
+        let mut ref_run = None;
+        let mut ref_seen = None;
+        for _ in 0..args.reps {
+            let t = Instant::now();
+            let grid_path = reference.search(
+                new,
+                pos_cell,
+                goal,
+                &opts.plan,
+                &Everywhere,
+                &Budget::unlimited(),
+            );
+            let ts = t.elapsed().as_secs_f64() * 1e3;
+            let po = grid_path
+                .as_ref()
+                .ok()
+                .map(|gp| repair::finish_grid_path(new, pos, gp, &opts));
+            let tf = t.elapsed().as_secs_f64() * 1e3;
+            if tf < t_full {
+                (t_search, t_full) = (ts, tf);
+            }
+            same_cost(&mut ref_seen, po.as_ref().map(|p| p.cost), "riskA*")?;
+            ref_run = Some((grid_path, po));
+        }
+        let (ref_grid, ref_po) = ref_run.expect("at least one run");
         let ref_cost = ref_po.as_ref().map(|p| p.cost);
         let ref_grid_cost = ref_grid.as_ref().ok().map(|p| p.cost);
         if ref_po.is_none() {
@@ -675,18 +703,26 @@ pub fn run_bench(args: ReplanBenchArgs) -> anyhow::Result<ExitCode> {
 
         // Borderland.
         progress.show(done, "borderland");
-        let t = Instant::now();
-        let b = repair::repair(
-            RepairMethod::Borderland,
-            &mut ctx,
-            new,
-            &diff,
-            &current,
-            goal,
-            &opts,
-            &Budget::unlimited(),
-        )?;
-        let t_b = t.elapsed().as_secs_f64() * 1e3;
+        let mut t_b = f64::INFINITY;
+        let mut b_run = None;
+        let mut b_seen = None;
+        for _ in 0..args.reps {
+            let t = Instant::now();
+            let b = repair::repair(
+                RepairMethod::Borderland,
+                &mut ctx,
+                new,
+                &diff,
+                &current,
+                goal,
+                &opts,
+                &Budget::unlimited(),
+            )?;
+            t_b = t_b.min(t.elapsed().as_secs_f64() * 1e3);
+            same_cost(&mut b_seen, b.path.as_ref().map(|p| p.cost), "Borderland")?;
+            b_run = Some(b);
+        }
+        let b = b_run.expect("at least one run");
         let b_ratio = match (&b.path, ref_cost) {
             (Some(p), Some(c)) => Some(p.cost / c),
             _ => None,
@@ -732,18 +768,37 @@ pub fn run_bench(args: ReplanBenchArgs) -> anyhow::Result<ExitCode> {
 
         // D* Lite: move the start, feed the changed rectangle, repair; then post-optimize.
         progress.show(done, "d* lite");
-        let t = Instant::now();
-        dstar.move_start(pos_cell)?;
-        dstar.update_rect(new, x0, y0, x1, y1)?;
-        dstar.compute_shortest_path(&Budget::unlimited())?;
-        let dp = dstar.path();
-        let t_d_grid = t.elapsed().as_secs_f64() * 1e3;
-        let d_po = dp
-            .as_ref()
-            .ok()
-            .map(|gp| repair::finish_grid_path(new, pos, gp, &opts));
-        let t_d = t.elapsed().as_secs_f64() * 1e3;
-        dstar_bytes = dstar_bytes.max(dstar.memory_bytes());
+        let (mut t_d_grid, mut t_d) = (f64::INFINITY, f64::INFINITY);
+        let mut d_run = None;
+        let mut d_seen = None;
+        let mut kept = Some(dstar);
+        for rep in 0..args.reps {
+            // Every run repairs the same search as it was before the change (a copy, not
+            // timed, for all runs but the last).
+            let mut dstar = if rep + 1 == args.reps {
+                kept.take().expect("the last run takes the search")
+            } else {
+                kept.clone().expect("the search is kept until the last run")
+            };
+            let t = Instant::now();
+            dstar.move_start(pos_cell)?;
+            dstar.update_rect(new, x0, y0, x1, y1)?;
+            dstar.compute_shortest_path(&Budget::unlimited())?;
+            let dp = dstar.path();
+            let tg = t.elapsed().as_secs_f64() * 1e3;
+            let d_po = dp
+                .as_ref()
+                .ok()
+                .map(|gp| repair::finish_grid_path(new, pos, gp, &opts));
+            let td = t.elapsed().as_secs_f64() * 1e3;
+            if td < t_d {
+                (t_d_grid, t_d) = (tg, td);
+            }
+            dstar_bytes = dstar_bytes.max(dstar.memory_bytes());
+            same_cost(&mut d_seen, d_po.as_ref().map(|p| p.cost), "D* Lite")?;
+            d_run = Some((dp, d_po));
+        }
+        let (dp, d_po) = d_run.expect("at least one run");
         let d_valid = match (&dp, &d_po) {
             (Ok(gp), Some(p)) => validate_grid_path(new, &gp.cells).is_ok() && reaches(p),
             _ => ref_cost.is_none(),
@@ -768,7 +823,6 @@ pub fn run_bench(args: ReplanBenchArgs) -> anyhow::Result<ExitCode> {
         }
         ds.push(t_d, t_full, d_ratio, d_valid, d_out);
         ds_grid.push(t_d_grid, t_search, dg_ratio, d_valid, d_out);
-        drop(dstar);
         done += 1;
     }
     progress.show(done, "done");
@@ -783,6 +837,7 @@ pub fn run_bench(args: ReplanBenchArgs) -> anyhow::Result<ExitCode> {
         "k": args.k,
         "change_radius_cells": radius,
         "refine_margin": args.refine_margin,
+        "reps": args.reps,
         "kinds": kinds.iter().map(|k| k.to_string()).collect::<Vec<_>>(),
         "reference_no_solution": no_solution,
         "methods": {

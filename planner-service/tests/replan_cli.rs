@@ -284,8 +284,9 @@ fn replan_bench_json_figures_per_method() {
     // D* Lite is optimal on the grid.
     let g = &v["methods"]["dstarlite_grid"]["cost_ratio"];
     assert!((g["max"].as_f64().unwrap() - 1.0).abs() < 1e-9, "{g}");
-    // Same seed, same campaign (times aside).
-    let (_, v2, _) = run(&[
+    // Same seed, same campaign (times aside), also when every method is timed twice per
+    // sample (each repeated run must find the same path, or the command fails).
+    let (code, v2, err) = run(&[
         "replan-bench",
         "--synthetic",
         "80x60",
@@ -294,11 +295,22 @@ fn replan_bench_json_figures_per_method() {
         "--seed",
         "3",
         "--json",
+        "--reps",
+        "2",
     ]);
-    assert_eq!(
-        v["methods"]["borderland"]["cost_ratio"],
-        v2["methods"]["borderland"]["cost_ratio"]
-    );
+    assert_eq!(code, 0, "{err}");
+    assert_eq!(v["reps"], 1);
+    assert_eq!(v2["reps"], 2);
+    for m in ["borderland", "dstarlite", "dstarlite_grid", "riskastar"] {
+        assert_eq!(
+            v["methods"][m]["cost_ratio"], v2["methods"][m]["cost_ratio"],
+            "{m}"
+        );
+        assert_eq!(v2["methods"][m]["samples"], 6, "{m}");
+    }
+    let (code, _, err) = run(&["replan-bench", "--synthetic", "80x60", "--reps", "0"]);
+    assert_ne!(code, 0);
+    assert!(err.contains("--reps"), "{err}");
     let (code, _, err) = run(&["replan-bench", "--synthetic", "3x3", "--changes", "1"]);
     assert_ne!(code, 0);
     assert!(err.contains("at least 8x8"), "{err}");
