@@ -1086,3 +1086,104 @@ fn a_failed_repair_does_not_keep_a_curve_that_crosses_new_no_fly_cells() {
         }
     }
 }
+
+/// A clock that moves on by a nanosecond at every read, so that a deadline of zero
+/// seconds stops a search at its first deadline check (after 1024 expansions), while the
+/// predicted poses move by a negligible 1e-8 m.
+struct Ticking(std::sync::atomic::AtomicU64);
+impl Clock for Ticking {
+    fn now_s(&self) -> f64 {
+        let n = self.0.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+        n as f64 * 1e-9
+    }
+}
+
+/// Repairs stopped by the deadline, not by the expansion budget: on a map big enough that
+/// every method and the full replan need more than 1024 expansions round a long wall, a
+/// zero repair timeout stops the configured repair and then the full replan at their first
+/// deadline check, and the UAV holds at its predicted pose instead of keeping a path
+/// through the wall; a UAV the wall does not touch keeps its path. With a clock that does
+/// not move, the same change repairs it (so the hold is the deadline's doing), and after
+/// a hold the next change with time to spare replans it.
+#[test]
+fn a_repair_stopped_by_its_deadline_never_keeps_a_blocked_path() {
+    // 120 x 120 cells of 10 m, risk 0.2; the wall: columns 58..62, rows 2..118.
+    let m0 = VersionedMap::new(RiskGrid::uniform(120, 120, 10.0, 0.2).unwrap(), 1, 1);
+    let wall = block(&m0, 58, 2, 4, 116);
+    for kind in [
+        RepairKind::Borderland,
+        RepairKind::Dstarlite,
+        RepairKind::Riskastar,
+    ] {
+        let what = format!("{kind:?}");
+        let fleet_on = |m: &VersionedMap, timeout_s: f64| {
+            let mut fleet = Fleet::new(
+                FleetConfig {
+                    repair: kind,
+                    repair_timeout_s: timeout_s,
+                    ..cfg()
+                },
+                0,
+            );
+            plan_and_hold(&mut fleet, m, &request("a", 15.0, 605.0, 1185.0, 605.0));
+            // "c" flies along the bottom row, under the wall's end.
+            plan_and_hold(&mut fleet, m, &request("c", 15.0, 5.0, 1185.0, 5.0));
+            fleet
+        };
+        let mut m = m0.clone();
+        let diff = m.apply(&wall).unwrap();
+        // A clock that stands still: A is repaired, with more than 1024 expansions.
+        let mut calm = fleet_on(&m0, 0.0);
+        let calm_ups = calm.on_map_change(&m, &diff, &At(0.0));
+        assert_eq!(revisions(&calm_ups), [("a", 3)], "{what}");
+        assert_ne!(calm_ups[0].reason, PathReason::NoPath, "{what}");
+        assert!(
+            calm_ups[0].path.metrics.expanded > 1024,
+            "{what}: {} expansions do not reach a deadline check",
+            calm_ups[0].path.metrics.expanded
+        );
+        let full = full_replan_expansions(&m, Point::new(15.0, 605.0), Point::new(1185.0, 605.0));
+        assert!(full > 1024, "{what}: the full replan needs only {full}");
+        // The clock moves and the timeout is zero: the repair and the full replan stop.
+        let mut fleet = fleet_on(&m0, 0.0);
+        let old_a = fleet.held(&id("a")).unwrap().path.waypoints.clone();
+        assert!(!planning::path_is_clear(&m.grid, &old_a), "{what}");
+        let clock = Ticking(std::sync::atomic::AtomicU64::new(0));
+        let ups = fleet.on_map_change(&m, &diff, &clock);
+        assert_eq!(
+            revisions_and_reasons(&ups),
+            [("a", 3, PathReason::NoPath)],
+            "{what}"
+        );
+        let hold_at = ups[0].path.waypoints[0];
+        assert_eq!(ups[0].path.waypoints.len(), 1, "{what}");
+        assert!(
+            hold_at.dist(Point::new(15.0, 605.0)) < 1e-6,
+            "{what}: {hold_at:?}"
+        );
+        let a = fleet.held(&id("a")).unwrap();
+        assert!(a.holding, "{what}");
+        assert_eq!(fleet.held(&id("c")).unwrap().revision, 2, "{what}");
+        for (uid, u) in &fleet.uavs {
+            let h = u.held.as_ref().unwrap();
+            assert!(
+                h.holding || planning::path_is_clear(&m.grid, &h.path.waypoints),
+                "{what}: {uid} keeps a path through the wall"
+            );
+        }
+        // Time to spare again: the next change replans the holding UAV in full.
+        fleet.cfg.repair_timeout_s = 10.0;
+        let diff = m.apply(&block(&m, 100, 100, 1, 1)).unwrap();
+        let ups = fleet.on_map_change(&m, &diff, &At(0.0));
+        assert_eq!(
+            revisions_and_reasons(&ups),
+            [("a", 4, PathReason::RepairedFull)],
+            "{what}"
+        );
+        assert!(
+            planning::path_is_clear(&m.grid, &ups[0].path.waypoints),
+            "{what}"
+        );
+        assert!(!fleet.held(&id("a")).unwrap().holding, "{what}");
+    }
+}
