@@ -14,12 +14,13 @@
 //! one. Every edge costs at least `w` times its length and octile distance is the shortest
 //! 8-connected length, so `h` is consistent and obeys the triangle inequality, which D* Lite
 //! needs for `k_m`. A weight that falls would make queued keys overestimates; instead of
-//! restarting the search, [`DStarLite::update_cells`] then re-keys the queue: `g` and `rhs`
+//! restarting the search, [`DStarLite::update_cells`] and [`DStarLite::update_rect`] then
+//! re-key the queue: `g` and `rhs`
 //! are costs to the goal and do not depend on `h`, only the keys (the queue's order) do, so
 //! recomputing every queued key with the new weight (and `k_m = 0`) gives a state the search
 //! continues from. (The weight is never raised: a rise of the smallest cell would need a
 //! scan of the map to notice.) Compared with the risk floor `r_min` as the weight (0.01
-//! where the cells start at 0.02), the repairs explore less: see `docs/benchmarks.md`.
+//! where the cells start at 0.02), the repairs explore a little less: see `docs/benchmarks.md`.
 //!
 //! **Known traps** (see `shared/design/planning-anchors.md` §1.2), and what we do:
 //! - `k_m` when the start moves: [`DStarLite::move_start`] adds `h(s_last, s_start)` to `k_m`
@@ -809,6 +810,10 @@ impl DStarLite {
         let vals = new_grid.values();
         let mut touched: Vec<usize> = Vec::with_capacity(changed.len());
         let mut lowest = NO_FLY;
+        // Every cell is checked before any is written: an error leaves the search untouched.
+        for &c in changed {
+            self.check(c)?;
+        }
         for &c in changed {
             let i = self.check(c)? as usize;
             if self.nodes[i].risk != vals[i] {
@@ -1433,6 +1438,39 @@ mod tests {
         }
     }
 
+    /// D* Lite's queue invariant: every inconsistent vertex (a deferred `rhs` counts as one)
+    /// has a live entry whose key is at most its current key (to a rounding error: `k_m`
+    /// sums in floating point). Returns the number of live entries.
+    fn assert_queue_covers_inconsistent(d: &DStarLite, what: &str) -> usize {
+        let q = &d.queue;
+        let live: std::collections::HashMap<u32, Key> = q
+            .now
+            .iter()
+            .chain(&q.low)
+            .chain(q.ring.iter().flatten())
+            .chain(q.far.iter())
+            .filter(|e| d.nodes[e.idx as usize].stamp == e.stamp)
+            .map(|e| (e.idx, e.key))
+            .collect();
+        for (i, n) in d.nodes.iter().enumerate() {
+            if n.g == n.rhs {
+                continue;
+            }
+            let key = live
+                .get(&(i as u32))
+                .unwrap_or_else(|| panic!("{what}: inconsistent vertex {i} is not queued"));
+            let (x, y) = d.xy(i);
+            let now = d.key_at(i, x, y);
+            assert!(
+                key.0 <= now.0 + 1e-9 * now.0.max(1.0),
+                "{what}: vertex {i} queued with k1 {} above its key {}",
+                key.0,
+                now.0
+            );
+        }
+        live.len()
+    }
+
     /// Drops below the heuristic's weight: the weight falls and the queue is re-keyed (no
     /// restart), and every repair stays optimal. The cells start at 0.3 or more, so the
     /// weight starts well above the 0.01 floor and falls in several steps; some repairs go
@@ -1508,9 +1546,10 @@ mod tests {
                 } else {
                     d.update_cells(&changed, &g).unwrap();
                 }
+                let live = assert_queue_covers_inconsistent(&d, &format!("run {run} step {step}"));
                 if d.h_floor < before {
                     falls += 1;
-                    rekeyed_nonempty += (queued > 0) as u32;
+                    rekeyed_nonempty += (queued > 0 && live > 0) as u32;
                 }
                 // The weight stays a lower bound of every flyable cell.
                 let min = g

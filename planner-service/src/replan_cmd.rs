@@ -381,8 +381,11 @@ pub struct ReplanBenchArgs {
     #[arg(long)]
     pub per_sample: bool,
     /// Time every method this many times per sample and keep its fastest run (each run
-    /// repeats the same work from the same state and must give the same path; the minimum
-    /// filters out the moments the scheduler gave the core to something else).
+    /// repeats the same work from the same state and must give the same costs, grid and
+    /// post-optimized; the minimum filters out the moments the scheduler gave the core to
+    /// something else). The grid time reported is that of the fastest full run. D* Lite's
+    /// runs but the last repair copies of its search made outside the clock, the last one
+    /// the search itself.
     #[arg(long, value_name = "N", default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..=20))]
     pub reps: u32,
     /// Change kinds to draw from (comma separated): risk_blob, no_fly_rect, risk_drop.
@@ -656,6 +659,7 @@ pub fn run_bench(args: ReplanBenchArgs) -> anyhow::Result<ExitCode> {
         let (mut t_search, mut t_full) = (f64::INFINITY, f64::INFINITY);
         let mut ref_run = None;
         let mut ref_seen = None;
+        let mut ref_grid_seen = None;
         for _ in 0..args.reps {
             let t = Instant::now();
             let grid_path = reference.search(
@@ -676,6 +680,8 @@ pub fn run_bench(args: ReplanBenchArgs) -> anyhow::Result<ExitCode> {
                 (t_search, t_full) = (ts, tf);
             }
             same_cost(&mut ref_seen, po.as_ref().map(|p| p.cost), "riskA*")?;
+            let grid_cost = grid_path.as_ref().ok().map(|p| p.cost);
+            same_cost(&mut ref_grid_seen, grid_cost, "riskA* (grid)")?;
             ref_run = Some((grid_path, po));
         }
         let (ref_grid, ref_po) = ref_run.expect("at least one run");
@@ -771,6 +777,7 @@ pub fn run_bench(args: ReplanBenchArgs) -> anyhow::Result<ExitCode> {
         let (mut t_d_grid, mut t_d) = (f64::INFINITY, f64::INFINITY);
         let mut d_run = None;
         let mut d_seen = None;
+        let mut d_grid_seen = None;
         let mut kept = Some(dstar);
         for rep in 0..args.reps {
             // Every run repairs the same search as it was before the change (a copy, not
@@ -796,6 +803,8 @@ pub fn run_bench(args: ReplanBenchArgs) -> anyhow::Result<ExitCode> {
             }
             dstar_bytes = dstar_bytes.max(dstar.memory_bytes());
             same_cost(&mut d_seen, d_po.as_ref().map(|p| p.cost), "D* Lite")?;
+            let grid_cost = dp.as_ref().ok().map(|p| p.cost);
+            same_cost(&mut d_grid_seen, grid_cost, "D* Lite (grid)")?;
             d_run = Some((dp, d_po));
         }
         let (dp, d_po) = d_run.expect("at least one run");
