@@ -613,6 +613,16 @@ fn change_with_panics(
 /// UAVs "a" (on row 20, reported at x = 55 m at 10 m/s, so predicted at x = 60 m) and "b"
 /// (row 16), both crossed by [`panic_block`], and "c" (row 3), which it leaves alone.
 fn abc_fleet(kind: RepairKind, threads: usize, m: &VersionedMap) -> Fleet {
+    abc_fleet_k(kind, threads, m, RequestOptions::default().k)
+}
+
+/// [`abc_fleet`] with every UAV's plan and full replans at riskA*'s `k`.
+fn abc_fleet_k(kind: RepairKind, threads: usize, m: &VersionedMap, k: f64) -> Fleet {
+    let req = |uav: &str, sy: f64| {
+        let mut r = request(uav, 15.0, sy, 385.0, sy);
+        r.options.k = k;
+        r
+    };
     let mut fleet = Fleet::new(
         FleetConfig {
             repair: kind,
@@ -621,9 +631,9 @@ fn abc_fleet(kind: RepairKind, threads: usize, m: &VersionedMap) -> Fleet {
         },
         0,
     );
-    let a = plan_and_hold(&mut fleet, m, &request("a", 15.0, 205.0, 385.0, 205.0));
-    plan_and_hold(&mut fleet, m, &request("b", 15.0, 165.0, 385.0, 165.0));
-    plan_and_hold(&mut fleet, m, &request("c", 15.0, 35.0, 385.0, 35.0));
+    let a = plan_and_hold(&mut fleet, m, &req("a", 205.0));
+    plan_and_hold(&mut fleet, m, &req("b", 165.0));
+    plan_and_hold(&mut fleet, m, &req("c", 35.0));
     assert!(fleet.on_state(state("a", 55.0, 205.0, 0.0, 10.0, a.revision, 1), 0.0));
     fleet
 }
@@ -799,10 +809,15 @@ fn a_panicking_replan_on_a_new_map_is_retried_then_holds() {
 /// The expansions of the fleet's full riskA* replan from `from` to `to` on `m` (what
 /// [`Engine::Full`] runs, with a request's default options).
 fn full_replan_expansions(m: &VersionedMap, from: Point, to: Point) -> u64 {
+    full_replan_expansions_k(m, from, to, RequestOptions::default().k)
+}
+
+/// Expansions of a full riskA* replan at `k` from `from` to `to` on `m`.
+fn full_replan_expansions_k(m: &VersionedMap, from: Point, to: Point, k: f64) -> u64 {
     let o = RequestOptions::default();
     let opts = PlanOptions {
         algorithm: o.algorithm,
-        k: o.k,
+        k,
         ..PlanOptions::default()
     };
     let (start, goal) = (m.grid.cell_at(from).unwrap(), m.grid.cell_at(to).unwrap());
@@ -844,18 +859,20 @@ fn wall(m: &VersionedMap) -> MapDelta {
 /// A repair that runs out of expansions while what is left of the UAV's path crosses new
 /// no-fly cells: with a budget that a full riskA* replan from the predicted pose fits in and
 /// the configured method does not, the UAV gets that full replan (it kept its old path,
-/// through the new cells).
+/// through the new cells). On this uniform map D* Lite's heuristic is nearly exact (its
+/// weight is the map's smallest risk-cost), so for D* Lite the UAVs plan with k = 3: a
+/// greedier riskA*, whose full replan then needs fewer expansions than D* Lite's search.
 #[test]
 fn a_failed_repair_across_new_no_fly_cells_falls_back_to_a_full_replan() {
-    for kind in [RepairKind::Borderland, RepairKind::Dstarlite] {
+    for (kind, k) in [(RepairKind::Borderland, 0.75), (RepairKind::Dstarlite, 3.0)] {
         let what = format!("{kind:?}");
         let m0 = map();
         let mut m = m0.clone();
         let diff = m.apply(&wall(&m0)).unwrap();
         let (pos, goal) = (Point::new(60.0, 205.0), Point::new(385.0, 205.0));
-        let full = full_replan_expansions(&m, pos, goal);
+        let full = full_replan_expansions_k(&m, pos, goal, k);
         // Without a budget the configured method repairs A with more expansions than that.
-        let mut calm = abc_fleet(kind, 1, &m0);
+        let mut calm = abc_fleet_k(kind, 1, &m0, k);
         let calm_ups = calm.on_map_change(&m, &diff, &At(0.0));
         assert_eq!(calm_ups[0].uav_id, id("a"), "{what}");
         assert_eq!(calm_ups[0].reason, method_reason(kind), "{what}");
@@ -864,7 +881,7 @@ fn a_failed_repair_across_new_no_fly_cells_falls_back_to_a_full_replan() {
             "{what}: the configured repair ({} expansions) must need more than the full replan ({full})",
             calm_ups[0].path.metrics.expanded
         );
-        let mut fleet = abc_fleet(kind, 1, &m0);
+        let mut fleet = abc_fleet_k(kind, 1, &m0, k);
         fleet.cfg.max_expansions = full;
         let old_a = fleet.held(&id("a")).unwrap().path.waypoints.clone();
         assert!(!planning::path_is_clear(&m.grid, &old_a), "{what}");
@@ -1023,9 +1040,11 @@ fn a_failed_repair_keeps_a_path_that_is_still_clear() {
 }
 
 /// A failed repair where the polyline ahead is still clear but the held curve now crosses
-/// a new no-fly cell (off the polyline, inside a rounded corner): the path is not kept. With
-/// a budget the full replan fits in (D* Lite needs more) the UAV gets that replan, with a
-/// clear curve; with ten expansions it holds.
+/// a new no-fly cell (off the polyline, inside a rounded corner): the path is not kept.
+/// With ten expansions the repair and the full replan fail and the UAV holds. (A failed
+/// repair followed by a full replan that succeeds is tested above, on a path whose polyline
+/// is blocked: here D* Lite's repair is a short search, and no budget lets the full replan
+/// through while stopping it.)
 #[test]
 fn a_failed_repair_does_not_keep_a_curve_that_crosses_new_no_fly_cells() {
     let m0 = map();
@@ -1037,9 +1056,8 @@ fn a_failed_repair_does_not_keep_a_curve_that_crosses_new_no_fly_cells() {
         .unwrap();
     assert!(planning::path_is_clear(&m.grid, &pts));
     assert!(!traj.is_clear(&m.grid));
-    let (start, goal) = (pts[0], pts[2]);
-    let full = full_replan_expansions(&m, start, goal);
-    // Without a budget D* Lite repairs it itself, with more expansions than the full replan.
+    let start = pts[0];
+    // Without a budget D* Lite repairs it itself.
     let mut calm = Fleet::new(
         FleetConfig {
             repair: RepairKind::Dstarlite,
@@ -1051,16 +1069,15 @@ fn a_failed_repair_does_not_keep_a_curve_that_crosses_new_no_fly_cells() {
     let calm_ups = calm.on_map_change(&m, &diff, &At(0.0));
     assert_eq!(calm_ups.len(), 1, "{calm_ups:?}");
     assert_eq!(calm_ups[0].reason, PathReason::RepairedDstarLite);
-    assert!(calm_ups[0].path.metrics.expanded > full, "{calm_ups:?}");
-    for (kind, budget, reason) in [
-        (RepairKind::Dstarlite, full, PathReason::RepairedFull),
-        (RepairKind::Riskastar, 10, PathReason::NoPath),
-    ] {
-        let what = format!("{kind:?}, {budget} expansions");
+    assert!(calm_ups[0].path.metrics.expanded > 10, "{calm_ups:?}");
+    let t = calm_ups[0].path.trajectory.as_ref().expect("smoothed");
+    assert!(t.is_clear(&m.grid));
+    for kind in [RepairKind::Dstarlite, RepairKind::Riskastar] {
+        let what = format!("{kind:?}");
         let mut fleet = Fleet::new(
             FleetConfig {
                 repair: kind,
-                max_expansions: budget,
+                max_expansions: 10,
                 ..cfg()
             },
             0,
@@ -1068,22 +1085,13 @@ fn a_failed_repair_does_not_keep_a_curve_that_crosses_new_no_fly_cells() {
         hold_corner(&m0, &mut fleet, 30.0);
         let ups = fleet.on_map_change(&m, &diff, &At(0.0));
         assert_eq!(ups.len(), 1, "{what}: {ups:?}");
-        assert_eq!((ups[0].revision, ups[0].reason), (2, reason), "{what}");
-        let p = &ups[0].path;
-        let held = fleet.held(&id("a")).unwrap();
-        assert_eq!(held.holding, reason == PathReason::NoPath, "{what}");
-        if reason == PathReason::NoPath {
-            assert_eq!(p.waypoints, [start], "{what}");
-        } else {
-            assert_eq!(p.metrics.expanded, full, "{what}");
-            assert_eq!(
-                (p.waypoints[0], p.waypoints.last().copied()),
-                (start, Some(goal))
-            );
-            assert!(planning::path_is_clear(&m.grid, &p.waypoints), "{what}");
-            let t = p.trajectory.as_ref().expect("smoothed");
-            assert!(t.is_clear(&m.grid), "{what}");
-        }
+        assert_eq!(
+            (ups[0].revision, ups[0].reason),
+            (2, PathReason::NoPath),
+            "{what}"
+        );
+        assert!(fleet.held(&id("a")).unwrap().holding, "{what}");
+        assert_eq!(ups[0].path.waypoints, [start], "{what}");
     }
 }
 
