@@ -15,10 +15,9 @@
 //! 8-connected length, so `h` is consistent and obeys the triangle inequality, which D* Lite
 //! needs for `k_m`. A weight that falls would make queued keys overestimates; instead of
 //! restarting the search, [`DStarLite::update_cells`] and [`DStarLite::update_rect`] then
-//! re-key the queue: `g` and `rhs`
-//! are costs to the goal and do not depend on `h`, only the keys (the queue's order) do, so
-//! recomputing every queued key with the new weight (and `k_m = 0`) gives a state the search
-//! continues from. (The weight is never raised: a rise of the smallest cell would need a
+//! re-key the queue: `g` and `rhs` are costs to the goal and do not depend on `h`, only the
+//! keys (the queue's order) do, so recomputing every queued key with the new weight (and
+//! `k_m = 0`) gives a state the search continues from. (The weight is never raised: a rise of the smallest cell would need a
 //! scan of the map to notice.) Compared with the risk floor `r_min` as the weight (0.01
 //! where the cells start at 0.02), the repairs explore a little less: see `docs/benchmarks.md`.
 //!
@@ -1124,6 +1123,28 @@ mod tests {
         (a - b).abs() <= 1e-9 * a.abs().max(1.0)
     }
 
+    /// Checks the search's path from its start against riskA*'s optimum on `g` (or that
+    /// neither finds one), then moves the start up to `max_adv - 1` cells along the path.
+    fn check_and_advance(
+        d: &mut DStarLite,
+        g: &RiskGrid,
+        goal: Cell,
+        rng: &mut crate::rng::SplitMix64,
+        max_adv: usize,
+        what: &str,
+    ) {
+        match (d.path(), optimal(g, d.start(), goal)) {
+            (Ok(p), Some(c)) => {
+                assert!(close(p.cost, c), "{what}: {} vs {c}", p.cost);
+                crate::path::validate_grid_path(g, &p.cells).unwrap();
+                let adv = rng.below(p.cells.len().min(max_adv) as u64) as usize;
+                d.move_start(p.cells[adv]).unwrap();
+            }
+            (Err(DStarError::NoPath { .. }), None) => {}
+            other => panic!("{what}: {other:?}"),
+        }
+    }
+
     /// `update_rect` (a mask over the rectangle, no cell list) leaves exactly the state that
     /// `update_cells` with the rectangle's differing cells leaves, and both repair alike.
     #[test]
@@ -1399,17 +1420,14 @@ mod tests {
             let mut d = DStarLite::new(&g, start, goal).unwrap();
             d.compute_shortest_path(&Budget::unlimited()).unwrap();
             for step in 0..15 {
-                let here = d.start();
-                match (d.path(), optimal(&g, here, goal)) {
-                    (Ok(p), Some(c)) => {
-                        assert!(close(p.cost, c), "run {run} step {step}: {} vs {c}", p.cost);
-                        crate::path::validate_grid_path(&g, &p.cells).unwrap();
-                        let adv = rng.below(p.cells.len().min(10) as u64) as usize;
-                        d.move_start(p.cells[adv]).unwrap();
-                    }
-                    (Err(DStarError::NoPath { .. }), None) => {}
-                    other => panic!("run {run} step {step}: {other:?}"),
-                }
+                check_and_advance(
+                    &mut d,
+                    &g,
+                    goal,
+                    &mut rng,
+                    10,
+                    &format!("run {run} step {step}"),
+                );
                 let here = d.start();
                 let (cx, cy) = (rng.below(w as u64) as u32, rng.below(h as u64) as u32);
                 let r = 1 + rng.below(6) as u32;
@@ -1504,17 +1522,14 @@ mod tests {
             assert!(d.h_floor > 0.29 && d.h_floor <= g.min_flyable_risk());
             d.compute_shortest_path(&Budget::unlimited()).unwrap();
             for step in 0..12 {
-                let here = d.start();
-                match (d.path(), optimal(&g, here, goal)) {
-                    (Ok(p), Some(c)) => {
-                        assert!(close(p.cost, c), "run {run} step {step}: {} vs {c}", p.cost);
-                        crate::path::validate_grid_path(&g, &p.cells).unwrap();
-                        let adv = rng.below(p.cells.len().min(8) as u64) as usize;
-                        d.move_start(p.cells[adv]).unwrap();
-                    }
-                    (Err(DStarError::NoPath { .. }), None) => {}
-                    other => panic!("run {run} step {step}: {other:?}"),
-                }
+                check_and_advance(
+                    &mut d,
+                    &g,
+                    goal,
+                    &mut rng,
+                    8,
+                    &format!("run {run} step {step}"),
+                );
                 let here = d.start();
                 let (cx, cy) = (rng.below(w as u64) as u32, rng.below(h as u64) as u32);
                 let r = 1 + rng.below(5) as u32;

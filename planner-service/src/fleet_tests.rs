@@ -1172,13 +1172,7 @@ fn a_repair_stopped_by_its_deadline_never_keeps_a_blocked_path() {
         let a = fleet.held(&id("a")).unwrap();
         assert!(a.holding, "{what}");
         assert_eq!(fleet.held(&id("c")).unwrap().revision, 2, "{what}");
-        for (uid, u) in &fleet.uavs {
-            let h = u.held.as_ref().unwrap();
-            assert!(
-                h.holding || planning::path_is_clear(&m.grid, &h.path.waypoints),
-                "{what}: {uid} keeps a path through the wall"
-            );
-        }
+        assert_no_uav_keeps_a_blocked_path(&fleet, &m, &what);
         // Time to spare again: the next change replans the holding UAV in full.
         fleet.cfg.repair_timeout_s = 10.0;
         let diff = m.apply(&block(&m, 100, 100, 1, 1)).unwrap();

@@ -452,16 +452,43 @@ pub fn synthetic_grid(w: u32, h: u32, cell_size_m: f64, seed: u64) -> anyhow::Re
     Ok(RiskGrid::new(w, h, cell_size_m, 0.01, v)?)
 }
 
-/// Checks that a repeated timing run gave the same cost as the runs before it (`prev`: the
-/// cost of the earlier runs, `None` before the first).
-fn same_cost(prev: &mut Option<Option<f64>>, cost: Option<f64>, what: &str) -> anyhow::Result<()> {
-    if let Some(p) = *prev
-        && p != cost
-    {
-        bail!("{what}: a repeated run gave cost {cost:?} after {p:?}");
+/// One timed run of a method: its result, the time of its grid part and its total time
+/// (ms), and the costs (grid, post-optimized) a repeated run must reproduce.
+struct Run<R> {
+    out: R,
+    grid_ms: f64,
+    total_ms: f64,
+    costs: [Option<f64>; 2],
+}
+
+/// Runs a method `reps` times (`run` gets the run's number) and returns the last result with
+/// the grid and total times of the fastest run; fails if a run's costs differ from the first's.
+fn fastest_of<R>(
+    reps: u32,
+    what: &str,
+    mut run: impl FnMut(u32) -> anyhow::Result<Run<R>>,
+) -> anyhow::Result<(R, f64, f64)> {
+    let mut first: Option<[Option<f64>; 2]> = None;
+    let mut best = (f64::INFINITY, f64::INFINITY);
+    let mut last = None;
+    for rep in 0..reps.max(1) {
+        let r = run(rep)?;
+        match first {
+            Some(c) if c != r.costs => {
+                bail!(
+                    "{what}: a repeated run gave costs {:?} after {c:?}",
+                    r.costs
+                )
+            }
+            Some(_) => {}
+            None => first = Some(r.costs),
+        }
+        if r.total_ms < best.1 {
+            best = (r.grid_ms, r.total_ms);
+        }
+        last = Some(r.out);
     }
-    *prev = Some(cost);
-    Ok(())
+    Ok((last.expect("at least one run"), best.0, best.1))
 }
 
 #[derive(Debug, Default, Clone)]
@@ -656,11 +683,7 @@ pub fn run_bench(args: ReplanBenchArgs) -> anyhow::Result<ExitCode> {
 
         // Reference: full riskA* from the position on the new map, then post-optimization.
         progress.show(done, "riskA* (reference)");
-        let (mut t_search, mut t_full) = (f64::INFINITY, f64::INFINITY);
-        let mut ref_run = None;
-        let mut ref_seen = None;
-        let mut ref_grid_seen = None;
-        for _ in 0..args.reps {
+        let ((ref_grid, ref_po), t_search, t_full) = fastest_of(args.reps, "riskA*", |_| {
             let t = Instant::now();
             let grid_path = reference.search(
                 new,
@@ -676,15 +699,16 @@ pub fn run_bench(args: ReplanBenchArgs) -> anyhow::Result<ExitCode> {
                 .ok()
                 .map(|gp| repair::finish_grid_path(new, pos, gp, &opts));
             let tf = t.elapsed().as_secs_f64() * 1e3;
-            if tf < t_full {
-                (t_search, t_full) = (ts, tf);
-            }
-            same_cost(&mut ref_seen, po.as_ref().map(|p| p.cost), "riskA*")?;
-            let grid_cost = grid_path.as_ref().ok().map(|p| p.cost);
-            same_cost(&mut ref_grid_seen, grid_cost, "riskA* (grid)")?;
-            ref_run = Some((grid_path, po));
-        }
-        let (ref_grid, ref_po) = ref_run.expect("at least one run");
+            Ok(Run {
+                costs: [
+                    grid_path.as_ref().ok().map(|p| p.cost),
+                    po.as_ref().map(|p| p.cost),
+                ],
+                out: (grid_path, po),
+                grid_ms: ts,
+                total_ms: tf,
+            })
+        })?;
         let ref_cost = ref_po.as_ref().map(|p| p.cost);
         let ref_grid_cost = ref_grid.as_ref().ok().map(|p| p.cost);
         if ref_po.is_none() {
@@ -709,10 +733,7 @@ pub fn run_bench(args: ReplanBenchArgs) -> anyhow::Result<ExitCode> {
 
         // Borderland.
         progress.show(done, "borderland");
-        let mut t_b = f64::INFINITY;
-        let mut b_run = None;
-        let mut b_seen = None;
-        for _ in 0..args.reps {
+        let (b, _, t_b) = fastest_of(args.reps, "Borderland", |_| {
             let t = Instant::now();
             let b = repair::repair(
                 RepairMethod::Borderland,
@@ -724,11 +745,14 @@ pub fn run_bench(args: ReplanBenchArgs) -> anyhow::Result<ExitCode> {
                 &opts,
                 &Budget::unlimited(),
             )?;
-            t_b = t_b.min(t.elapsed().as_secs_f64() * 1e3);
-            same_cost(&mut b_seen, b.path.as_ref().map(|p| p.cost), "Borderland")?;
-            b_run = Some(b);
-        }
-        let b = b_run.expect("at least one run");
+            let ms = t.elapsed().as_secs_f64() * 1e3;
+            Ok(Run {
+                costs: [None, b.path.as_ref().map(|p| p.cost)],
+                out: b,
+                grid_ms: ms,
+                total_ms: ms,
+            })
+        })?;
         let b_ratio = match (&b.path, ref_cost) {
             (Some(p), Some(c)) => Some(p.cost / c),
             _ => None,
@@ -774,12 +798,8 @@ pub fn run_bench(args: ReplanBenchArgs) -> anyhow::Result<ExitCode> {
 
         // D* Lite: move the start, feed the changed rectangle, repair; then post-optimize.
         progress.show(done, "d* lite");
-        let (mut t_d_grid, mut t_d) = (f64::INFINITY, f64::INFINITY);
-        let mut d_run = None;
-        let mut d_seen = None;
-        let mut d_grid_seen = None;
         let mut kept = Some(dstar);
-        for rep in 0..args.reps {
+        let ((dp, d_po), t_d_grid, t_d) = fastest_of(args.reps, "D* Lite", |rep| {
             // Every run repairs the same search as it was before the change (a copy, not
             // timed, for all runs but the last).
             let mut dstar = if rep + 1 == args.reps {
@@ -798,16 +818,17 @@ pub fn run_bench(args: ReplanBenchArgs) -> anyhow::Result<ExitCode> {
                 .ok()
                 .map(|gp| repair::finish_grid_path(new, pos, gp, &opts));
             let td = t.elapsed().as_secs_f64() * 1e3;
-            if td < t_d {
-                (t_d_grid, t_d) = (tg, td);
-            }
             dstar_bytes = dstar_bytes.max(dstar.memory_bytes());
-            same_cost(&mut d_seen, d_po.as_ref().map(|p| p.cost), "D* Lite")?;
-            let grid_cost = dp.as_ref().ok().map(|p| p.cost);
-            same_cost(&mut d_grid_seen, grid_cost, "D* Lite (grid)")?;
-            d_run = Some((dp, d_po));
-        }
-        let (dp, d_po) = d_run.expect("at least one run");
+            Ok(Run {
+                costs: [
+                    dp.as_ref().ok().map(|p| p.cost),
+                    d_po.as_ref().map(|p| p.cost),
+                ],
+                out: (dp, d_po),
+                grid_ms: tg,
+                total_ms: td,
+            })
+        })?;
         let d_valid = match (&dp, &d_po) {
             (Ok(gp), Some(p)) => validate_grid_path(new, &gp.cells).is_ok() && reaches(p),
             _ => ref_cost.is_none(),
