@@ -54,8 +54,8 @@
 //! (`f32`, 4 B: the map the search believes, so that changes are repaired against the values
 //! it was built on), `g` and `rhs` (`f64`, 8 B each) and a queue stamp (`u32`, 4 B) =
 //! **24 bytes per cell**, plus 24 bytes per queue entry (lazy deletion; the queue holds the
-//! search frontier, typically a few percent of the cells) and the bucket ring's 2048 vector
-//! headers (48 KB). A 1024 x 1024 map: ~25 MB per UAV; 4096 x 4096: ~400 MB per UAV.
+//! search frontier, typically a few percent of the cells) and the bucket ring's 512 vector
+//! headers (12 KB). A 1024 x 1024 map: ~25 MB per UAV; 4096 x 4096: ~400 MB per UAV.
 //! [`DStarLite::memory_bytes`] reports the actual figure; a planner serving many UAVs on large
 //! maps should prefer Borderland (no per-UAV state) or cap the number of D* Lite searches it
 //! keeps.
@@ -162,8 +162,10 @@ impl Ord for Entry {
     }
 }
 
-/// Number of buckets in [`KeyQueue`]'s ring.
-const RING: usize = 2048;
+/// Number of buckets in [`KeyQueue`]'s ring. 512 rather than 2048: fewer, fuller buckets mean
+/// fewer `advance` calls (each a swap, a filter and a sort) and a ring that stays in L1; at
+/// 1024^2 the repairs were about 5 % faster (`docs/benchmarks.md`, step 10).
+const RING: usize = 512;
 
 /// D* Lite's priority queue: a bucket queue on `k1` (bucket `floor(k1 / delta)`) with an
 /// exact order inside the current bucket.

@@ -357,8 +357,10 @@ struct BucketQueue {
     far: BinaryHeap<OpenEntry>,
 }
 
-/// Number of buckets in the ring; the bucket width is the spread bound over `RING / 2`.
-const RING: usize = 2048;
+/// Number of buckets in the ring; the bucket width is the spread bound over `RING / 2`. 512,
+/// as in D* Lite's queue (`docs/benchmarks.md`, step 10): fewer, fuller buckets and a ring that
+/// stays in L1.
+const RING: usize = 512;
 
 impl Default for BucketQueue {
     fn default() -> Self {
