@@ -17,9 +17,10 @@
 //! restarting the search, [`DStarLite::update_cells`] and [`DStarLite::update_rect`] then
 //! re-key the queue: `g` and `rhs` are costs to the goal and do not depend on `h`, only the
 //! keys (the queue's order) do, so recomputing every queued key with the new weight (and
-//! `k_m = 0`) gives a state the search continues from. (The weight is never raised: a rise of the smallest cell would need a
-//! scan of the map to notice.) Compared with the risk floor `r_min` as the weight (0.01
-//! where the cells start at 0.02), the repairs explore a little less: see `docs/benchmarks.md`.
+//! `k_m = 0`) gives a state the search continues from. (The weight is never raised: a rise
+//! of the smallest cell would need a scan of the map to notice.) Compared with the risk
+//! floor `r_min` as the weight (0.01 where the cells start at 0.02), the repairs explore a
+//! little less: see `docs/benchmarks.md`.
 //!
 //! **Known traps** (see `shared/design/planning-anchors.md` §1.2), and what we do:
 //! - `k_m` when the start moves: [`DStarLite::move_start`] adds `h(s_last, s_start)` to `k_m`

@@ -491,6 +491,33 @@ fn fastest_of<R>(
     Ok((last.expect("at least one run"), best.0, best.1))
 }
 
+/// A grid search's result, timed from `t` (when the search began), post-optimized as the
+/// planner does ([`repair::finish_grid_path`]) and timed again: the [`Run`] of riskA*'s
+/// reference and of D* Lite.
+fn post_optimized_run<E>(
+    t: Instant,
+    grid_path: Result<GridPath, E>,
+    new: &RiskGrid,
+    pos: Point,
+    opts: &RepairOptions,
+) -> Run<(Result<GridPath, E>, Option<Polyline>)> {
+    let grid_ms = t.elapsed().as_secs_f64() * 1e3;
+    let po = grid_path
+        .as_ref()
+        .ok()
+        .map(|gp| repair::finish_grid_path(new, pos, gp, opts));
+    let total_ms = t.elapsed().as_secs_f64() * 1e3;
+    Run {
+        costs: [
+            grid_path.as_ref().ok().map(|p| p.cost),
+            po.as_ref().map(|p| p.cost),
+        ],
+        out: (grid_path, po),
+        grid_ms,
+        total_ms,
+    }
+}
+
 #[derive(Debug, Default, Clone)]
 struct Series {
     time_ms: Vec<f64>,
@@ -693,21 +720,7 @@ pub fn run_bench(args: ReplanBenchArgs) -> anyhow::Result<ExitCode> {
                 &Everywhere,
                 &Budget::unlimited(),
             );
-            let ts = t.elapsed().as_secs_f64() * 1e3;
-            let po = grid_path
-                .as_ref()
-                .ok()
-                .map(|gp| repair::finish_grid_path(new, pos, gp, &opts));
-            let tf = t.elapsed().as_secs_f64() * 1e3;
-            Ok(Run {
-                costs: [
-                    grid_path.as_ref().ok().map(|p| p.cost),
-                    po.as_ref().map(|p| p.cost),
-                ],
-                out: (grid_path, po),
-                grid_ms: ts,
-                total_ms: tf,
-            })
+            Ok(post_optimized_run(t, grid_path, new, pos, &opts))
         })?;
         let ref_cost = ref_po.as_ref().map(|p| p.cost);
         let ref_grid_cost = ref_grid.as_ref().ok().map(|p| p.cost);
@@ -811,23 +824,9 @@ pub fn run_bench(args: ReplanBenchArgs) -> anyhow::Result<ExitCode> {
             dstar.move_start(pos_cell)?;
             dstar.update_rect(new, x0, y0, x1, y1)?;
             dstar.compute_shortest_path(&Budget::unlimited())?;
-            let dp = dstar.path();
-            let tg = t.elapsed().as_secs_f64() * 1e3;
-            let d_po = dp
-                .as_ref()
-                .ok()
-                .map(|gp| repair::finish_grid_path(new, pos, gp, &opts));
-            let td = t.elapsed().as_secs_f64() * 1e3;
+            let run = post_optimized_run(t, dstar.path(), new, pos, &opts);
             dstar_bytes = dstar_bytes.max(dstar.memory_bytes());
-            Ok(Run {
-                costs: [
-                    dp.as_ref().ok().map(|p| p.cost),
-                    d_po.as_ref().map(|p| p.cost),
-                ],
-                out: (dp, d_po),
-                grid_ms: tg,
-                total_ms: td,
-            })
+            Ok(run)
         })?;
         let d_valid = match (&dp, &d_po) {
             (Ok(gp), Some(p)) => validate_grid_path(new, &gp.cells).is_ok() && reaches(p),
