@@ -318,7 +318,9 @@ impl Ord for OpenEntry {
 /// (`OpenEntry` (Alg. 1)), so the choice changes speed, never the result.
 trait OpenSet {
     fn push(&mut self, e: OpenEntry);
-    fn pop(&mut self) -> Option<OpenEntry>;
+    /// The best entry. `is_closed(idx)` tells entries of closed cells, which the caller skips
+    /// anyway (lazy deletion): a queue may drop them unseen, which changes nothing else.
+    fn pop(&mut self, is_closed: impl Fn(u32) -> bool) -> Option<OpenEntry>;
 }
 
 #[cfg(test)]
@@ -328,7 +330,7 @@ impl OpenSet for BinaryHeap<OpenEntry> {
         BinaryHeap::push(self, e);
     }
     #[inline]
-    fn pop(&mut self) -> Option<OpenEntry> {
+    fn pop(&mut self, _: impl Fn(u32) -> bool) -> Option<OpenEntry> {
         BinaryHeap::pop(self)
     }
 }
@@ -426,8 +428,12 @@ impl BucketQueue {
 
     /// Moves `cur` to the next bucket holding entries and makes it `now`. Called with `now`
     /// empty; false when the queue is empty.
+    ///
+    /// Entries of closed cells are dropped before the sort: they would be popped and skipped
+    /// (about 30 % of riskA*'s pushes are such duplicates of a cell reached again with a
+    /// better `g` and closed since), and the sort is the queue's largest cost.
     #[cold]
-    fn advance(&mut self) -> bool {
+    fn advance(&mut self, is_closed: impl Fn(u32) -> bool) -> bool {
         loop {
             if self.in_ring == 0 {
                 // Only overflow entries are left (or nothing): jump to the first of them.
@@ -453,6 +459,7 @@ impl BucketQueue {
                     self.now.push(e);
                 }
             }
+            self.now.retain(|e| !is_closed(e.idx()));
             if !self.now.is_empty() {
                 self.now
                     .sort_unstable_by_key(|e| std::cmp::Reverse(e.rank()));
@@ -481,8 +488,8 @@ impl OpenSet for BucketQueue {
     }
 
     #[inline]
-    fn pop(&mut self) -> Option<OpenEntry> {
-        if self.now.is_empty() && !self.advance() {
+    fn pop(&mut self, is_closed: impl Fn(u32) -> bool) -> Option<OpenEntry> {
+        if self.now.is_empty() && !self.advance(is_closed) {
             return None;
         }
         self.now.pop()
@@ -491,7 +498,8 @@ impl OpenSet for BucketQueue {
 
 /// Search state of one cell, packed so that touching a neighbour touches one place.
 /// `stamp` is `2 * generation` when the cell was reached in this search (open), `+ 1` when
-/// it is closed; anything else means "not seen in this search".
+/// it is closed (and then `g` is `-inf`, the goal's excepted); anything else means "not seen
+/// in this search".
 #[derive(Debug, Clone, Copy, Default)]
 struct NodeState {
     g: f64,
@@ -627,20 +635,20 @@ impl Searcher {
             Algorithm::RiskAStar => {
                 let r_min = grid.min_flyable_risk();
                 let r_goal = grid.risk(goal);
-                let edge = |ra: f64, rb: f64, d: f64| 0.5 * (ra + rb) * d;
+                let edge = |ra: f64, rb: f64, half: f64| (ra + rb) * half;
                 let heur = move |r_n: f64, d: f64| k * risk_heuristic(r_n, r_goal, d, cs, r_min);
                 let spread = cs * (SQRT2 + k * (0.5 + SQRT2 * r_min));
                 self.start_run(grid, start, goal, region, budget, spread, edge, heur)
             }
             Algorithm::AStar => {
-                let edge = |_: f64, _: f64, d: f64| d;
+                let edge = |_: f64, _: f64, half: f64| 2.0 * half;
                 let heur = move |_: f64, d: f64| k * d;
                 let spread = cs * SQRT2 * (1.0 + k);
                 self.start_run(grid, start, goal, region, budget, spread, edge, heur)
             }
             Algorithm::RaStar => {
                 let w = opts.ra_weight * cs;
-                let edge = move |_: f64, rb: f64, d: f64| d + w * rb;
+                let edge = move |_: f64, rb: f64, half: f64| 2.0 * half + w * rb;
                 let heur = move |_: f64, d: f64| k * d;
                 let spread = cs * SQRT2 * (1.0 + k) + w;
                 self.start_run(grid, start, goal, region, budget, spread, edge, heur)
@@ -762,9 +770,10 @@ fn row3<T>(s: &[T], c: usize) -> &[T; 3] {
 }
 
 /// Alg. 1 over the grid graph; returns the number of expanded cells when the goal is closed.
-/// `edge(r_a, r_b, dist)` is the motion cost of a move and `heur(r_n, dist_to_goal)` the
-/// weighted heuristic `k h`; `h(goal) = 0`. `nodes[i].stamp == open_stamp` marks a cell
-/// reached in this search, `open_stamp + 1` a closed one.
+/// `edge(r_a, r_b, half)` is the motion cost of a move of length `2 * half` and
+/// `heur(r_n, dist_to_goal)` the weighted heuristic `k h`; `h(goal) = 0`.
+/// `nodes[i].stamp == open_stamp` marks a cell reached in this search, `open_stamp + 1` a
+/// closed one (whose `g` is then `-inf`, the goal's excepted).
 #[allow(clippy::too_many_arguments)]
 #[inline(always)]
 fn run<R: Region, Q: OpenSet>(
@@ -783,8 +792,10 @@ fn run<R: Region, Q: OpenSet>(
     let w = grid.width() as usize;
     let h = grid.height() as usize;
     let cs = grid.cell_size_m();
-    let d_orth = cs;
-    let d_diag = cs * SQRT2;
+    // Half the length of each move, as `edge` takes it: `0.5 * (r_a + r_b) * d` (Eq. 9) is
+    // then one multiplication, `(r_a + r_b) * (d / 2)`, with the same result (halving is exact).
+    let d_orth = 0.5 * cs;
+    let d_diag = 0.5 * (cs * SQRT2);
     let (gx, gy) = (goal.x as i64, goal.y as i64);
     let si = grid.index(start);
     let gi = grid.index(goal);
@@ -812,7 +823,7 @@ fn run<R: Region, Q: OpenSet>(
     let mut expanded: u64 = 0;
     let check_every = budget.check_every.max(1);
     let mut until_check = check_every;
-    while let Some(e) = open.pop() {
+    while let Some(e) = open.pop(|i| nodes[i as usize].stamp == closed_stamp) {
         let bi = e.idx() as usize;
         if nodes[bi].stamp == closed_stamp {
             continue; // a stale duplicate (lazy deletion)
@@ -837,14 +848,15 @@ fn run<R: Region, Q: OpenSet>(
         let by = div_w.div(bi);
         let bx = bi - by * w;
         let gb = nodes[bi].g;
+        // A closed cell keeps `g = -inf` (its `g` is not needed after its expansion; the
+        // goal's is kept, since the search returns before this), so that no move improves it.
+        nodes[bi].g = f64::NEG_INFINITY;
         let rb = values[bi] as f64;
         // Whether a move reaching a cell in state `st` with `g = gn` improves it: not seen in
         // this search (older stamps are smaller), or open with a worse g; closed cells are
-        // never reopened (Alg. 1 line 13). Non-short-circuit operators: one branch instead
-        // of three hard-to-predict ones (none in the interior scan).
-        let improves = |st: NodeState, gn: f64| -> bool {
-            (st.stamp < open_stamp) | ((st.stamp == open_stamp) & (gn < st.g))
-        };
+        // never reopened (Alg. 1 line 13): their stamp is not older and their `g` is `-inf`.
+        // Non-short-circuit operator: no branch (none in the interior scan).
+        let improves = |st: NodeState, gn: f64| -> bool { (st.stamp < open_stamp) | (gn < st.g) };
         // Opens (or reopens with a better g) cell `ni` = (`nx`, `ny`) reached from `bi`.
         macro_rules! open_cell {
             ($ni:expr, $nx:expr, $ny:expr, $gn:expr, $rn32:expr) => {{
@@ -1004,6 +1016,59 @@ mod tests {
         }
     }
 
+    /// Entries the caller calls closed may be dropped, and only those: with closed entries
+    /// skipped on both sides, the bucket queue pops what a binary heap pops. The closed set
+    /// grows as the search closes cells (here: every popped index), as in `run`.
+    #[test]
+    fn bucket_queue_drops_closed_entries_only() {
+        let mut rng = SplitMix64::new(12);
+        let mut dropped = 0;
+        for trial in 0..200 {
+            let mut bq = BucketQueue::default();
+            bq.reset([0.01, 0.5, 3.0][trial % 3]);
+            let mut bh = BinaryHeap::new();
+            let mut closed = [false; 48];
+            let mut last = 0.0f64;
+            let (mut pushed, mut popped) = (0, 0);
+            for _ in 0..2000 {
+                if rng.below(3) > 0 {
+                    let f = last + (rng.range_f64(0.0, 4.0) * 8.0).floor() / 8.0;
+                    let e = OpenEntry::new(f, 0.5, rng.below(48) as u32);
+                    bq.push(e);
+                    bh.push(e);
+                    pushed += 1;
+                } else {
+                    let a = loop {
+                        match bq.pop(|i| closed[i as usize]) {
+                            Some(e) if closed[e.idx() as usize] => popped += 1,
+                            other => break other,
+                        }
+                    };
+                    let b = loop {
+                        match bh.pop() {
+                            Some(e) if closed[e.idx() as usize] => {}
+                            other => break other,
+                        }
+                    };
+                    assert_eq!(a.map(|e| e.rank()), b.map(|e| e.rank()), "trial {trial}");
+                    if let Some(e) = a {
+                        popped += 1;
+                        last = e.f();
+                        closed[e.idx() as usize] = true;
+                    }
+                }
+            }
+            while bq.pop(|_| false).is_some() {
+                popped += 1;
+            }
+            dropped += pushed - popped;
+        }
+        assert!(
+            dropped > 1000,
+            "the filter dropped only {dropped} closed entries"
+        );
+    }
+
     #[test]
     fn bucket_queue_pops_exactly_like_a_binary_heap() {
         let mut rng = SplitMix64::new(11);
@@ -1030,7 +1095,7 @@ mod tests {
                     bq.push(e);
                     bh.push(e);
                 } else {
-                    let (a, b) = (bq.pop(), bh.pop());
+                    let (a, b) = (bq.pop(|_| false), bh.pop());
                     assert_eq!(a.map(|e| e.rank()), b.map(|e| e.rank()), "trial {trial}");
                     if let Some(e) = a {
                         last = e.f();
@@ -1038,9 +1103,9 @@ mod tests {
                 }
             }
             while let Some(b) = bh.pop() {
-                assert_eq!(bq.pop().map(|e| e.rank()), Some(b.rank()));
+                assert_eq!(bq.pop(|_| false).map(|e| e.rank()), Some(b.rank()));
             }
-            assert!(bq.pop().is_none());
+            assert!(bq.pop(|_| false).is_none());
         }
     }
 
@@ -1150,7 +1215,7 @@ mod tests {
             bh.push(x);
         }
         for want in [(1.5, 0.9, 4), (2.0, 0.2, 3), (2.0, 0.2, 9), (2.0, 0.7, 1)] {
-            for got in [bq.pop().unwrap(), bh.pop().unwrap()] {
+            for got in [bq.pop(|_| false).unwrap(), bh.pop().unwrap()] {
                 assert_eq!((got.f(), got.r(), got.idx()), want);
             }
         }
