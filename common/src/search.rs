@@ -794,8 +794,8 @@ fn run<R: Region, Q: OpenSet>(
     let cs = grid.cell_size_m();
     // Half the length of each move, as `edge` takes it: `0.5 * (r_a + r_b) * d` (Eq. 9) is
     // then one multiplication, `(r_a + r_b) * (d / 2)`, with the same result (halving is exact).
-    let d_orth = 0.5 * cs;
-    let d_diag = 0.5 * (cs * SQRT2);
+    let half_orth = 0.5 * cs;
+    let half_diag = 0.5 * (cs * SQRT2);
     let (gx, gy) = (goal.x as i64, goal.y as i64);
     let si = grid.index(start);
     let gi = grid.index(goal);
@@ -874,7 +874,7 @@ fn run<R: Region, Q: OpenSet>(
                 open.push(OpenEntry::new(gn + hn, rn32, ni as u32));
             }};
         }
-        // Relaxes the move to cell `ni` = (`nx`, `ny`) of length `d` (Alg. 1 lines 13-17).
+        // Relaxes the move to cell `ni` = (`nx`, `ny`), `d` half its length (Alg. 1 lines 13-17).
         macro_rules! relax {
             ($ni:expr, $nx:expr, $ny:expr, $d:expr) => {{
                 let ni: usize = $ni;
@@ -912,14 +912,14 @@ fn run<R: Region, Q: OpenSet>(
                         better |= (b as u32) << $j;
                     }};
                 }
-                consider!(0, fe, nm[2], vm[2], d_orth);
-                consider!(1, fw, nm[0], vm[0], d_orth);
-                consider!(2, fs, nd[1], vd[1], d_orth);
-                consider!(3, fs & fe & (vd[2] < NO_FLY), nd[2], vd[2], d_diag);
-                consider!(4, fs & fw & (vd[0] < NO_FLY), nd[0], vd[0], d_diag);
-                consider!(5, fnn, nu[1], vu[1], d_orth);
-                consider!(6, fnn & fe & (vu[2] < NO_FLY), nu[2], vu[2], d_diag);
-                consider!(7, fnn & fw & (vu[0] < NO_FLY), nu[0], vu[0], d_diag);
+                consider!(0, fe, nm[2], vm[2], half_orth);
+                consider!(1, fw, nm[0], vm[0], half_orth);
+                consider!(2, fs, nd[1], vd[1], half_orth);
+                consider!(3, fs & fe & (vd[2] < NO_FLY), nd[2], vd[2], half_diag);
+                consider!(4, fs & fw & (vd[0] < NO_FLY), nd[0], vd[0], half_diag);
+                consider!(5, fnn, nu[1], vu[1], half_orth);
+                consider!(6, fnn & fe & (vu[2] < NO_FLY), nu[2], vu[2], half_diag);
+                consider!(7, fnn & fw & (vu[0] < NO_FLY), nu[0], vu[0], half_diag);
             }
             while better != 0 {
                 let j = better.trailing_zeros() as usize & 7;
@@ -941,27 +941,27 @@ fn run<R: Region, Q: OpenSet>(
         let fs = by + 1 < h && values[bi + w] < NO_FLY;
         let fnn = by > 0 && values[bi - w] < NO_FLY;
         if fe {
-            relax!(bi + 1, bx + 1, by, d_orth);
+            relax!(bi + 1, bx + 1, by, half_orth);
         }
         if fw {
-            relax!(bi - 1, bx - 1, by, d_orth);
+            relax!(bi - 1, bx - 1, by, half_orth);
         }
         if fs {
-            relax!(bi + w, bx, by + 1, d_orth);
+            relax!(bi + w, bx, by + 1, half_orth);
             if fe && values[bi + w + 1] < NO_FLY {
-                relax!(bi + w + 1, bx + 1, by + 1, d_diag);
+                relax!(bi + w + 1, bx + 1, by + 1, half_diag);
             }
             if fw && values[bi + w - 1] < NO_FLY {
-                relax!(bi + w - 1, bx - 1, by + 1, d_diag);
+                relax!(bi + w - 1, bx - 1, by + 1, half_diag);
             }
         }
         if fnn {
-            relax!(bi - w, bx, by - 1, d_orth);
+            relax!(bi - w, bx, by - 1, half_orth);
             if fe && values[bi - w + 1] < NO_FLY {
-                relax!(bi - w + 1, bx + 1, by - 1, d_diag);
+                relax!(bi - w + 1, bx + 1, by - 1, half_diag);
             }
             if fw && values[bi - w - 1] < NO_FLY {
-                relax!(bi - w - 1, bx - 1, by - 1, d_diag);
+                relax!(bi - w - 1, bx - 1, by - 1, half_diag);
             }
         }
     }
