@@ -17,6 +17,7 @@ use std::hint::black_box;
 use std::time::{Duration, Instant};
 
 use common::grid::{Cell, Point, RiskGrid};
+use common::landmarks::Landmarks;
 use common::postopt::{LosCost, post_optimize, post_optimize_with_clearance};
 use common::riskmodel::city::{CityParams, builtin_city};
 use common::rng::SplitMix64;
@@ -334,7 +335,7 @@ fn main() {
     // passes: then a quick run (its cost checks still assert), one repetition.
     let under_test = !args.iter().any(|a| a == "--bench");
     let quick = under_test || args.iter().any(|a| a == "--quick");
-    // `--only paris|512|339|city|1k|ra|post|po|clearance` runs one part (for profiling).
+    // `--only paris|512|339|city|1k|alt|ra|post|po|clearance` runs one part (for profiling).
     let only = args
         .iter()
         .position(|a| a == "--only")
@@ -475,6 +476,148 @@ fn main() {
                 "| <= 40 ms for a query across 1000x1000 | {t:.2} ms | {} |",
                 status(t <= 40.0)
             );
+        }
+    }
+
+    // Landmark bounds (common::landmarks, beyond the paper) against Eq. 11 alone, riskA*
+    // k = 1 and the paper's k = 0.75, the same queries; equal costs checked on every query.
+    if on("alt") {
+        let sets: Vec<(&str, &RiskGrid, &[Query])> = vec![
+            ("Paris_1_256", &paris, &pq),
+            ("random 512x512", &g512, &q512),
+            ("random 339x131 (10 grids)", &g339[0].0, &g339[0].1),
+            ("built-in city 339x131", &city, &qcity),
+            ("random 1000x1000, across", &g1k, &q1k),
+        ];
+        println!(
+            "\n| instance | k | landmarks | build ms | memory MiB | expanded | Eq. 11 ms/query | guided ms/query | speed-up |"
+        );
+        println!("|---|---:|---:|---:|---:|---:|---:|---:|---:|");
+        // (instance, landmarks, k, guided ms/query) for the target rows.
+        let mut guided: Vec<(&str, usize, f64, f64)> = Vec::new();
+        // `--instance TEXT` keeps the instances whose name contains TEXT (for profiling).
+        let pick = args
+            .iter()
+            .position(|a| a == "--instance")
+            .and_then(|i| args.get(i + 1).cloned());
+        // Under `cargo test` one landmark count is enough to run the checks.
+        let counts: &[usize] = if under_test { &[8] } else { &[8, 16] };
+        for (name, g0, q0) in sets {
+            if pick.as_deref().is_some_and(|p| !name.contains(p)) {
+                continue;
+            }
+            // The 339 x 131 row runs over all ten grids (one landmark set each).
+            let instances: Vec<(&RiskGrid, &[Query])> = if name.starts_with("random 339") {
+                g339.iter().map(|(g, q)| (g, q.as_slice())).collect()
+            } else {
+                vec![(g0, q0)]
+            };
+            let reps = if name.contains("1000") {
+                reps.min(3)
+            } else {
+                reps
+            };
+            for &count in counts {
+                for k in [1.0, 0.75] {
+                    let (mut build, mut mem, mut exp, mut t_eq, mut t_lm, mut nq) = (
+                        Duration::ZERO,
+                        0usize,
+                        (0u64, 0u64),
+                        Duration::ZERO,
+                        Duration::ZERO,
+                        0,
+                    );
+                    for &(g, qs) in &instances {
+                        let t = Instant::now();
+                        let lm = Landmarks::build(g, count).expect("landmarks");
+                        build += t.elapsed();
+                        mem = mem.max(lm.memory_bytes());
+                        let o = PlanOptions::riskastar(k);
+                        let mut s = Searcher::new();
+                        let run = |s: &mut Searcher, q: Query, guided: bool| {
+                            let r = if guided {
+                                s.search_guided(
+                                    g,
+                                    q.0,
+                                    q.1,
+                                    &o,
+                                    &Everywhere,
+                                    &Budget::unlimited(),
+                                    &lm,
+                                )
+                            } else {
+                                s.search(g, q.0, q.1, &o, &Everywhere, &Budget::unlimited())
+                            };
+                            match r {
+                                Ok(p) => Some((p.cost, p.expanded)),
+                                Err(PlanError::NoPath { .. }) => None,
+                                Err(e) => panic!("{name} {q:?}: {e}"),
+                            }
+                        };
+                        for &q in qs {
+                            let a = run(&mut s, q, false);
+                            let b = run(&mut s, q, true);
+                            match (a, b) {
+                                (Some(a), Some(b)) => {
+                                    assert!(
+                                        (a.0 - b.0).abs() <= 1e-9 * a.0.max(1.0),
+                                        "{name} {q:?} k {k}: Eq. 11 {} vs guided {}",
+                                        a.0,
+                                        b.0
+                                    );
+                                    exp.0 += a.1;
+                                    exp.1 += b.1;
+                                }
+                                (None, None) => {}
+                                _ => panic!("{name} {q:?}: reachability differs"),
+                            }
+                            let (mut be, mut bl) = (Duration::MAX, Duration::MAX);
+                            for _ in 0..reps {
+                                be = be.min(best_of(1, || {
+                                    black_box(run(&mut s, q, false));
+                                }));
+                                bl = bl.min(best_of(1, || {
+                                    black_box(run(&mut s, q, true));
+                                }));
+                            }
+                            t_eq += be;
+                            t_lm += bl;
+                            nq += 1;
+                        }
+                    }
+                    let n = nq.max(1) as f64;
+                    guided.push((name, count, k, ms(t_lm) / n));
+                    println!(
+                        "| {name} | {k} | {count} | {:.1} | {:.1} | {:.0} -> {:.0} | {:.4} | {:.4} | {:.2}x |",
+                        ms(build) / instances.len() as f64,
+                        mem as f64 / (1024.0 * 1024.0),
+                        exp.0 as f64 / n,
+                        exp.1 as f64 / n,
+                        ms(t_eq) / n,
+                        ms(t_lm) / n,
+                        ms(t_eq) / ms(t_lm)
+                    );
+                }
+            }
+        }
+        // Issue 2's absolute targets with the landmark bounds (k = 1, as the rows above).
+        let status = |ok: bool| if ok { "met" } else { "MISSED" };
+        println!("\n| target (riskA* k = 1 with landmarks) | landmarks | measured | status |");
+        println!("|---|---:|---:|---|");
+        for (inst, what, limit) in [
+            ("random 339x131", "<= 0.6 ms/query on 339x131", 0.6),
+            ("built-in city", "<= 0.6 ms/query on 339x131 (city)", 0.6),
+            (
+                "random 1000x1000",
+                "<= 40 ms for a query across 1000x1000",
+                40.0,
+            ),
+        ] {
+            for &(name, count, k, t) in &guided {
+                if name.starts_with(inst) && k == 1.0 {
+                    println!("| {what} | {count} | {t:.4} ms | {} |", status(t <= limit));
+                }
+            }
         }
     }
 

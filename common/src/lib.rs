@@ -13,6 +13,7 @@ pub mod export;
 pub mod formats;
 pub mod geo;
 pub mod grid;
+pub mod landmarks;
 pub mod los;
 pub mod path;
 pub mod postopt;

@@ -44,6 +44,7 @@ use std::collections::BinaryHeap;
 use serde::{Deserialize, Serialize};
 
 use crate::grid::{Cell, GridError, NO_FLY, RiskGrid};
+use crate::landmarks::{self, Landmarks};
 use crate::path::GridPath;
 
 const SQRT2: f64 = std::f64::consts::SQRT_2;
@@ -614,7 +615,53 @@ impl Searcher {
         region: &R,
         budget: &Budget<'_>,
     ) -> Result<GridPath, PlanError> {
+        self.search_impl(grid, start, goal, opts, region, budget, None)
+    }
+
+    /// [`Searcher::search`] for riskA*, guided by the largest of Eq. 11 and the landmark
+    /// bounds of `landmarks` (see [`crate::landmarks`]): for `k <= 1` the same cost as
+    /// Eq. 11 alone, with fewer expansions. The set must have been built on `grid` or on a
+    /// map whose risk-costs are nowhere higher than `grid`'s ([`Landmarks::admissible_on`]);
+    /// otherwise paths stay valid but may cost more than the optimum.
+    #[allow(clippy::too_many_arguments)]
+    pub fn search_guided<R: Region>(
+        &mut self,
+        grid: &RiskGrid,
+        start: Cell,
+        goal: Cell,
+        opts: &PlanOptions,
+        region: &R,
+        budget: &Budget<'_>,
+        landmarks: &Landmarks,
+    ) -> Result<GridPath, PlanError> {
+        self.search_impl(grid, start, goal, opts, region, budget, Some(landmarks))
+    }
+
+    #[allow(clippy::too_many_arguments)]
+    fn search_impl<R: Region>(
+        &mut self,
+        grid: &RiskGrid,
+        start: Cell,
+        goal: Cell,
+        opts: &PlanOptions,
+        region: &R,
+        budget: &Budget<'_>,
+        landmarks: Option<&Landmarks>,
+    ) -> Result<GridPath, PlanError> {
         check_endpoints(grid, start, goal)?;
+        if let Some(lm) = landmarks {
+            if opts.algorithm != Algorithm::RiskAStar {
+                return Err(PlanError::BadOption(format!(
+                    "landmark bounds are motion costs: they guide riskA* only, not {}",
+                    opts.algorithm
+                )));
+            }
+            if !lm.fits(grid) {
+                return Err(PlanError::BadOption(
+                    "the landmark set was built for a map of another size or cell size".into(),
+                ));
+            }
+        }
         if !(opts.k.is_finite() && opts.k >= 0.0) {
             return Err(PlanError::BadOption(format!(
                 "k must be a finite number >= 0, got {}",
@@ -636,20 +683,32 @@ impl Searcher {
                 let r_min = grid.min_flyable_risk();
                 let r_goal = grid.risk(goal);
                 let edge = |ra: f64, rb: f64, half: f64| (ra + rb) * half;
-                let heur = move |r_n: f64, d: f64| k * risk_heuristic(r_n, r_goal, d, cs, r_min);
+                if let Some(lm) = landmarks {
+                    let goal_row = lm.row(grid.index(goal));
+                    let heur = move |i: usize, r_n: f64, d: f64| {
+                        let eq11 = risk_heuristic(r_n, r_goal, d, cs, r_min);
+                        k * eq11.max(landmarks::bound(lm.row(i), goal_row))
+                    };
+                    // A landmark term changes by at most the costliest move (risk 1).
+                    let step = (0.5 + SQRT2 * r_min).max(SQRT2);
+                    let spread = cs * (SQRT2 + k * step);
+                    return self.start_run(grid, start, goal, region, budget, spread, edge, heur);
+                }
+                let heur =
+                    move |_: usize, r_n: f64, d: f64| k * risk_heuristic(r_n, r_goal, d, cs, r_min);
                 let spread = cs * (SQRT2 + k * (0.5 + SQRT2 * r_min));
                 self.start_run(grid, start, goal, region, budget, spread, edge, heur)
             }
             Algorithm::AStar => {
                 let edge = |_: f64, _: f64, half: f64| 2.0 * half;
-                let heur = move |_: f64, d: f64| k * d;
+                let heur = move |_: usize, _: f64, d: f64| k * d;
                 let spread = cs * SQRT2 * (1.0 + k);
                 self.start_run(grid, start, goal, region, budget, spread, edge, heur)
             }
             Algorithm::RaStar => {
                 let w = opts.ra_weight * cs;
                 let edge = move |_: f64, rb: f64, half: f64| 2.0 * half + w * rb;
-                let heur = move |_: f64, d: f64| k * d;
+                let heur = move |_: usize, _: f64, d: f64| k * d;
                 let spread = cs * SQRT2 * (1.0 + k) + w;
                 self.start_run(grid, start, goal, region, budget, spread, edge, heur)
             }
@@ -667,7 +726,7 @@ impl Searcher {
         budget: &Budget<'_>,
         spread: f64,
         edge: impl Fn(f64, f64, f64) -> f64,
-        heur: impl Fn(f64, f64) -> f64,
+        heur: impl Fn(usize, f64, f64) -> f64,
     ) -> Result<GridPath, PlanError> {
         self.reset(grid.len());
         self.queue.reset(spread);
@@ -771,7 +830,7 @@ fn row3<T>(s: &[T], c: usize) -> &[T; 3] {
 
 /// Alg. 1 over the grid graph; returns the number of expanded cells when the goal is closed.
 /// `edge(r_a, r_b, half)` is the motion cost of a move of length `2 * half` and
-/// `heur(r_n, dist_to_goal)` the weighted heuristic `k h`; `h(goal) = 0`.
+/// `heur(index, r_n, dist_to_goal)` the weighted heuristic `k h`; `h(goal) = 0`.
 /// `nodes[i].stamp == open_stamp` marks a cell reached in this search, `open_stamp + 1` a
 /// closed one (whose `g` is then `-inf`, the goal's excepted).
 #[allow(clippy::too_many_arguments)]
@@ -786,7 +845,7 @@ fn run<R: Region, Q: OpenSet>(
     region: &R,
     budget: &Budget<'_>,
     edge: impl Fn(f64, f64, f64) -> f64,
-    heur: impl Fn(f64, f64) -> f64,
+    heur: impl Fn(usize, f64, f64) -> f64,
 ) -> Result<u64, PlanError> {
     let closed_stamp = open_stamp + 1;
     let w = grid.width() as usize;
@@ -803,8 +862,8 @@ fn run<R: Region, Q: OpenSet>(
     let div_w = FastDiv::new(w);
     // Index offsets of `DIRS`.
     let offs = DIRS.map(|(dx, dy)| dx + dy * w as isize);
-    let h_at = |x: usize, y: usize, r: f64| -> f64 {
-        heur(r, cell_distance(x as i64 - gx, y as i64 - gy, cs))
+    let h_at = |i: usize, x: usize, y: usize, r: f64| -> f64 {
+        heur(i, r, cell_distance(x as i64 - gx, y as i64 - gy, cs))
     };
     nodes[si] = NodeState {
         g: 0.0,
@@ -815,7 +874,7 @@ fn run<R: Region, Q: OpenSet>(
         if si == gi {
             0.0
         } else {
-            h_at(start.x as usize, start.y as usize, values[si] as f64)
+            h_at(si, start.x as usize, start.y as usize, values[si] as f64)
         },
         values[si],
         si as u32,
@@ -869,7 +928,7 @@ fn run<R: Region, Q: OpenSet>(
                 let hn = if ni == gi {
                     0.0
                 } else {
-                    h_at($nx, $ny, rn32 as f64)
+                    h_at(ni, $nx, $ny, rn32 as f64)
                 };
                 open.push(OpenEntry::new(gn + hn, rn32, ni as u32));
             }};

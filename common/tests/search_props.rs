@@ -9,6 +9,7 @@ use std::cmp::Ordering;
 use std::collections::BinaryHeap;
 
 use common::grid::{Cell, Point, RiskGrid};
+use common::landmarks::Landmarks;
 use common::los::{exact_cost, segment_is_clear};
 use common::path::{Polyline, grid_path_metrics, polyline_metrics, validate_grid_path};
 use common::postopt::{LosCost, post_optimize};
@@ -241,6 +242,51 @@ proptest! {
         for &x in &costs {
             prop_assert!(close(x, costs[0], 1e-9), "k differs from Dijkstra: {:?}", costs);
         }
+    }
+
+    /// riskA* guided by landmark bounds (beyond the paper) is optimal like Eq. 11 alone, on
+    /// the map the landmarks were built on and on a later map whose risk-costs only rose
+    /// (random cells raised, some to no-fly), for every k <= 1; paths valid; NoPath exactly
+    /// when the oracle finds none.
+    #[test]
+    fn landmark_guided_riskastar_is_optimal_and_valid(
+        c in case(),
+        count in 1usize..=8,
+        raises in prop::collection::vec((0u32..40, 0u32..40, 0.0f32..1.0), 0..30),
+    ) {
+        let lm = Landmarks::build(&c.grid, count).unwrap();
+        let mut raised = c.grid.clone();
+        for (x, y, r) in raises {
+            let cell = Cell::new(x % raised.width(), y % raised.height());
+            if cell == c.start || cell == c.goal {
+                continue;
+            }
+            let v = raised.risk(cell) as f32;
+            raised.set(cell, v.max(r)).unwrap();
+        }
+        prop_assert!(lm.admissible_on(&raised));
+        let mut s = Searcher::new();
+        for grid in [&c.grid, &raised] {
+            let case = Case { grid: grid.clone(), start: c.start, goal: c.goal };
+            let want = oracle(grid, c.start, c.goal, Metric::Risk, |_| true);
+            for k in [0.0, 0.75, 1.0] {
+                let o = PlanOptions::riskastar(k);
+                let r = s.search_guided(grid, c.start, c.goal, &o, &Everywhere,
+                                        &Budget::unlimited(), &lm);
+                match (&r, want) {
+                    (Ok(p), Some(w)) => {
+                        check_grid_path(&case, p)?;
+                        prop_assert!(close(p.cost, w, 1e-9), "k={}: {} vs oracle {}", k, p.cost, w);
+                    }
+                    (Err(PlanError::NoPath { .. }), None) => {}
+                    _ => prop_assert!(false, "k={}: {:?} but oracle says {:?}", k, r, want),
+                }
+            }
+        }
+        // Only riskA* takes landmark bounds.
+        let astar = s.search_guided(&c.grid, c.start, c.goal, &PlanOptions::astar(), &Everywhere,
+                                    &Budget::unlimited(), &lm);
+        prop_assert!(matches!(astar, Err(PlanError::BadOption(_))), "{:?}", astar);
     }
 
     /// A* finds a shortest path (oracle on length), RA* a valid path; both are valid, never

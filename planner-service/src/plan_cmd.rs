@@ -17,6 +17,7 @@ use anyhow::{Context, bail};
 use clap::ValueEnum;
 use common::export::{geojson, qgc, svg};
 use common::geo::GeoRef;
+use common::landmarks::Landmarks;
 use common::path::{GridPath, Polyline};
 use common::postopt::{self, LosCost};
 use common::search::Everywhere;
@@ -110,6 +111,11 @@ pub struct PlanArgs {
     /// Stop a search after this many expanded cells.
     #[arg(long, value_name = "N")]
     pub max_expansions: Option<u64>,
+    /// Guide riskA* with the motion costs from N landmark cells besides Eq. 11 (an addition
+    /// to the paper: the same optimal cost for k <= 1, fewer expansions). Building them costs
+    /// N + 1 full Dijkstra searches, once per run, so it pays off for --queries batches.
+    #[arg(long, value_name = "N", value_parser = parse_landmarks)]
+    pub landmarks: Option<usize>,
     /// Geo-reference the map's south-west corner at this WGS84 position (overrides the
     /// file's), for the GeoJSON and QGroundControl exports.
     #[arg(long, value_name = "LAT,LON", value_parser = parse_lat_lon, allow_hyphen_values = true)]
@@ -121,6 +127,16 @@ pub struct PlanArgs {
     /// Longer side of the SVG picture, pixels.
     #[arg(long, value_name = "PX", default_value_t = 1024)]
     pub svg_px: u32,
+}
+
+fn parse_landmarks(s: &str) -> Result<usize, String> {
+    let max = common::landmarks::MAX_LANDMARKS;
+    match s.trim().parse::<usize>() {
+        Ok(n) if (1..=max).contains(&n) => Ok(n),
+        _ => Err(format!(
+            "expected a landmark count from 1 to {max}, got {s:?}"
+        )),
+    }
 }
 
 fn parse_xy(s: &str) -> Result<(i64, i64), String> {
@@ -190,6 +206,8 @@ fn parse_open_unit(s: &str) -> Result<f64, String> {
 /// Everything a query needs besides its endpoints.
 struct Config {
     opts: common::PlanOptions,
+    /// Landmark bounds guiding riskA*, with the time their building took.
+    landmarks: Option<(Landmarks, f64)>,
     max_expansions: Option<u64>,
     post_opt: Option<LosCost>,
     smooth: Option<SmoothOptions>,
@@ -254,6 +272,10 @@ impl Planned {
         if cfg.opts.algorithm == Algorithm::RaStar {
             o["ra_weight"] = json!(cfg.opts.ra_weight);
         }
+        if let Some((lm, build_ms)) = &cfg.landmarks {
+            o["landmarks"] = json!(lm.count());
+            o["landmarks_build_ms"] = json!(build_ms);
+        }
         if self.post.is_some() {
             o["post_opt_ms"] = json!(self.post_opt_ms);
         }
@@ -287,7 +309,12 @@ fn plan_one(
         None => Budget::unlimited(),
     };
     let t = Instant::now();
-    let path = searcher.search(grid, start_c, goal_c, &cfg.opts, &Everywhere, &budget)?;
+    let path = match &cfg.landmarks {
+        Some((lm, _)) => {
+            searcher.search_guided(grid, start_c, goal_c, &cfg.opts, &Everywhere, &budget, lm)?
+        }
+        None => searcher.search(grid, start_c, goal_c, &cfg.opts, &Everywhere, &budget)?,
+    };
     let solve_ms = ms_since(t);
 
     let t = Instant::now();
@@ -444,12 +471,26 @@ pub fn run(args: PlanArgs) -> anyhow::Result<ExitCode> {
         }
         None
     };
+    let landmarks = match args.landmarks {
+        None => None,
+        Some(_) if args.algorithm != Algorithm::RiskAStar => bail!(
+            "--landmarks guides riskastar only (its bounds are motion costs), not {}",
+            args.algorithm
+        ),
+        Some(n) => {
+            let t = Instant::now();
+            let lm = Landmarks::build(&grid, n)
+                .with_context(|| format!("cannot place {n} landmarks on {}", args.map.display()))?;
+            Some((lm, ms_since(t)))
+        }
+    };
     let cfg = Config {
         opts: common::PlanOptions {
             algorithm: args.algorithm,
             k,
             ra_weight: args.ra_weight,
         },
+        landmarks,
         max_expansions: args.max_expansions,
         post_opt: args.post_opt.then_some(match args.los_cost {
             LosCostArg::Exact => LosCost::Exact,

@@ -457,8 +457,13 @@ fn movingai_maps_through_the_cli() {
             .collect();
         let q = d.file(&format!("{name}.csv"), csv);
         let map = dir.join(name);
-        for (alg, k, scale) in [("astar", "1", 1.0), ("riskastar", "1", 0.5)] {
-            let o = run(&[
+        // riskA* also guided by landmark bounds: the same optimal lengths.
+        for (alg, k, scale, extra) in [
+            ("astar", "1", 1.0, &[][..]),
+            ("riskastar", "1", 0.5, &[][..]),
+            ("riskastar", "1", 0.5, &["--landmarks", "8"][..]),
+        ] {
+            let mut args = vec![
                 "--map",
                 map.to_str().unwrap(),
                 "--queries",
@@ -467,7 +472,9 @@ fn movingai_maps_through_the_cli() {
                 alg,
                 "--k",
                 k,
-            ]);
+            ];
+            args.extend_from_slice(extra);
+            let o = run(&args);
             assert_eq!(o.status.code(), Some(0), "{name} {alg}: {}", stderr(&o));
             let out = stdout(&o);
             let lines: Vec<&str> = out.lines().collect();
@@ -483,12 +490,98 @@ fn movingai_maps_through_the_cli() {
                 };
                 assert!(
                     (got - want).abs() <= tol,
-                    "{name} line {} {alg}: {got} vs {want}",
+                    "{name} line {} {alg} {extra:?}: {got} vs {want}",
                     s.line
                 );
+                if !extra.is_empty() {
+                    assert_eq!(v["landmarks"], 8, "{v}");
+                }
             }
         }
     }
+}
+
+/// `--landmarks N`: the same paths' costs as Eq. 11 alone (k = 1 and the paper's 0.75), no
+/// more expansions, the count and build time reported; bad counts and other planners refused.
+#[test]
+fn landmarks_guide_riskastar_to_the_same_costs() {
+    let d = Scratch::new();
+    let map = movingai_dir().join("den312d.map");
+    // Three long problems of the .scen file.
+    let q = d.file("q.csv", "9,77,61,41\n61,69,10,19\n61,74,7,6\n");
+    for k in ["1", "0.75"] {
+        let base = [
+            "--map",
+            map.to_str().unwrap(),
+            "--queries",
+            q.to_str().unwrap(),
+            "--k",
+            k,
+        ];
+        let plain = run(&base);
+        let mut with = base.to_vec();
+        with.extend_from_slice(&["--landmarks", "4"]);
+        let guided = run(&with);
+        assert_eq!(plain.status.code(), Some(0), "{}", stderr(&plain));
+        assert_eq!(guided.status.code(), Some(0), "{}", stderr(&guided));
+        let (a, b) = (stdout(&plain), stdout(&guided));
+        let (a, b): (Vec<&str>, Vec<&str>) = (a.lines().collect(), b.lines().collect());
+        assert_eq!(a.len(), 3);
+        assert_eq!(b.len(), 3);
+        let mut fewer = false;
+        for (x, y) in a.iter().zip(&b) {
+            let (x, y): (Value, Value) = (
+                serde_json::from_str(x).unwrap(),
+                serde_json::from_str(y).unwrap(),
+            );
+            assert!(close(f(&x, "cost"), f(&y, "cost")), "k {k}: {x} vs {y}");
+            assert!(x.get("landmarks").is_none());
+            assert_eq!(y["landmarks"], 4);
+            assert!(f(&y, "landmarks_build_ms") >= 0.0);
+            assert!(f(&y, "expanded") <= f(&x, "expanded"), "k {k}: {y} vs {x}");
+            fewer |= f(&y, "expanded") < f(&x, "expanded");
+        }
+        assert!(fewer, "k {k}: the landmarks saved no expansion");
+    }
+    let m = map.to_str().unwrap();
+    let e = fails(&[
+        "--map",
+        m,
+        "--start",
+        "9,77",
+        "--goal",
+        "61,41",
+        "--landmarks",
+        "0",
+    ]);
+    assert!(
+        e.contains("expected a landmark count from 1 to 64, got \"0\""),
+        "{e}"
+    );
+    let e = fails(&[
+        "--map",
+        m,
+        "--start",
+        "9,77",
+        "--goal",
+        "61,41",
+        "--landmarks",
+        "65",
+    ]);
+    assert!(e.contains("from 1 to 64"), "{e}");
+    let e = fails(&[
+        "--map",
+        m,
+        "--start",
+        "9,77",
+        "--goal",
+        "61,41",
+        "--landmarks",
+        "4",
+        "--algorithm",
+        "astar",
+    ]);
+    assert!(e.contains("--landmarks guides riskastar only"), "{e}");
 }
 
 fn geo_grid() -> RiskGrid {
