@@ -691,7 +691,9 @@ enum State {
 
 #[derive(Debug, Clone)]
 struct Edge {
-    path: DubinsPath,
+    /// Solved when the chain programme first needs it (`None` before): most heading pairs are
+    /// never needed, since no Dubins path is shorter than the chord (see `best_chain`).
+    path: Option<DubinsPath>,
     state: State,
 }
 
@@ -767,19 +769,40 @@ struct Smoother<'a> {
 }
 
 impl Smoother<'_> {
+    /// The edges of leg `j` at `radius`, unsolved but the first: solving it checks the inputs
+    /// (radius, points) every pair shares, so that a bad input is an error here.
     fn build_edges(&self, j: usize, radius: f64) -> Result<Vec<Edge>, DubinsError> {
         let (a, b) = (&self.wps[j], &self.wps[j + 1]);
-        let mut out = Vec::with_capacity(a.headings.len() * b.headings.len());
-        for &ha in &a.headings {
-            for &hb in &b.headings {
-                let path = DubinsPath::shortest(Pose::at(a.p, ha), Pose::at(b.p, hb), radius)?;
-                out.push(Edge {
-                    path,
-                    state: State::Unknown,
-                });
-            }
-        }
+        let n = a.headings.len() * b.headings.len();
+        let mut out = vec![
+            Edge {
+                path: None,
+                state: State::Unknown,
+            };
+            n
+        ];
+        out[0].path = Some(DubinsPath::shortest(
+            Pose::at(a.p, a.headings[0]),
+            Pose::at(b.p, b.headings[0]),
+            radius,
+        )?);
         Ok(out)
+    }
+
+    /// The path of edge `idx` of leg `j`, solved now if it was not yet.
+    fn edge_path(&mut self, j: usize, idx: usize) -> Result<DubinsPath, DubinsError> {
+        if let Some(p) = self.legs[j].edges[idx].path {
+            return Ok(p);
+        }
+        let (wa, wb) = (&self.wps[j], &self.wps[j + 1]);
+        let kb = wb.headings.len();
+        let (qa, qb) = (
+            Pose::at(wa.p, wa.headings[idx / kb]),
+            Pose::at(wb.p, wb.headings[idx % kb]),
+        );
+        let p = DubinsPath::shortest(qa, qb, self.legs[j].radius)?;
+        self.legs[j].edges[idx].path = Some(p);
+        Ok(p)
     }
 
     fn evaluate(&self, j: usize, path: &DubinsPath) -> State {
@@ -799,7 +822,12 @@ impl Smoother<'_> {
     /// Shortest chain of headings over edges not known to be bad: the heading index at each
     /// waypoint, or `Err(j)` for the first leg that no chain can cross. Layers up to
     /// `self.dirty` are kept from the previous run, since nothing before them changed.
-    fn best_chain(&mut self) -> Result<Vec<usize>, usize> {
+    ///
+    /// An edge is solved only when it could improve its end's best cost: a Dubins path is
+    /// never shorter than its chord, so when `cost + chord` already reaches the best cost of
+    /// the end heading the edge cannot win (the comparison below is strict, and the margin
+    /// covers rounding), and the result is the one of solving every edge.
+    fn best_chain(&mut self) -> Result<Result<Vec<usize>, usize>, DubinsError> {
         let n = self.wps.len();
         if self.cost.is_empty() {
             self.cost.push(vec![0.0; self.wps[0].headings.len()]);
@@ -810,27 +838,46 @@ impl Smoother<'_> {
         self.back.truncate(from + 1);
         for j in from..n - 1 {
             let kb = self.wps[j + 1].headings.len();
+            let chord = self.wps[j].p.dist(self.wps[j + 1].p) * (1.0 - 1e-9);
             let mut c = vec![f64::INFINITY; kb];
-            let mut bk = vec![0usize; kb];
-            for (a, &ca) in self.cost[j].iter().enumerate() {
-                if !ca.is_finite() {
-                    continue;
-                }
-                for (b, (cb, bkb)) in c.iter_mut().zip(bk.iter_mut()).enumerate() {
-                    let e = &self.legs[j].edges[a * kb + b];
-                    if !self.legs[j].admits(e.state, true) {
+            let mut bk = vec![usize::MAX; kb];
+            // Cheapest start headings first, so that the bound cuts early; equal totals go
+            // to the lower heading index, as in a scan in index order (the tests' reference:
+            // index order, every edge solved).
+            let reference = solve_every_edge();
+            let mut order: Vec<usize> = (0..self.cost[j].len())
+                .filter(|&a| self.cost[j][a].is_finite())
+                .collect();
+            if !reference {
+                order.sort_by(|&x, &y| {
+                    self.cost[j][x].total_cmp(&self.cost[j][y]).then(x.cmp(&y))
+                });
+            }
+            for a in order {
+                let ca = self.cost[j][a];
+                for b in 0..kb {
+                    let idx = a * kb + b;
+                    let beats = |v: f64| v < c[b] || (!reference && v == c[b] && a < bk[b]);
+                    if (!reference && !beats(ca + chord))
+                        || !self.legs[j].admits(self.legs[j].edges[idx].state, true)
+                    {
                         continue;
                     }
-                    let v = ca + e.path.length();
-                    if v < *cb {
-                        *cb = v;
-                        *bkb = a;
+                    let v = ca + self.edge_path(j, idx)?.length();
+                    if beats(v) {
+                        c[b] = v;
+                        bk[b] = a;
                     }
+                }
+            }
+            for x in &mut bk {
+                if *x == usize::MAX {
+                    *x = 0;
                 }
             }
             if c.iter().all(|v| !v.is_finite()) {
                 self.dirty = j;
-                return Err(j);
+                return Ok(Err(j));
             }
             self.cost.push(c);
             self.back.push(bk);
@@ -845,7 +892,7 @@ impl Smoother<'_> {
             chain[i] = b;
             b = self.back[i][b];
         }
-        Ok(chain)
+        Ok(Ok(chain))
     }
 
     /// The failure of leg `j` to report: that of its shortest edge that was refused.
@@ -857,7 +904,8 @@ impl Smoother<'_> {
             .filter_map(|e| match e.state {
                 // Over-cap edges were allowed once the cap was given up: not the reason.
                 State::Bad(Failure::Deviation { .. }) if leg.cap_relaxed => None,
-                State::Bad(f) => Some((e.path.length(), f)),
+                // A refused edge was checked, so solved.
+                State::Bad(f) => Some((e.path.map_or(f64::INFINITY, |p| p.length()), f)),
                 _ => None,
             })
             .min_by(|x, y| x.0.total_cmp(&y.0));
@@ -1017,14 +1065,15 @@ impl Smoother<'_> {
 
     fn run(&mut self) -> Result<Vec<usize>, SmoothError> {
         loop {
-            match self.best_chain() {
+            match self.best_chain()? {
                 Ok(chain) => {
                     let mut all_good = true;
                     for j in 0..self.legs.len() {
                         let kb = self.wps[j + 1].headings.len();
                         let idx = chain[j] * kb + chain[j + 1];
                         if let State::Unknown = self.legs[j].edges[idx].state {
-                            let st = self.evaluate(j, &self.legs[j].edges[idx].path);
+                            let path = self.edge_path(j, idx)?;
+                            let st = self.evaluate(j, &path);
                             self.legs[j].edges[idx].state = st;
                         }
                         if !self.legs[j].admits(self.legs[j].edges[idx].state, false) {
@@ -1045,6 +1094,24 @@ impl Smoother<'_> {
             }
         }
     }
+}
+
+#[cfg(test)]
+thread_local! {
+    /// Tests: solve every edge the chain programme looks at (no chord bound), the reference
+    /// the bounded programme must equal.
+    static SOLVE_EVERY_EDGE: std::cell::Cell<bool> = const { std::cell::Cell::new(false) };
+}
+
+#[cfg(test)]
+fn solve_every_edge() -> bool {
+    SOLVE_EVERY_EDGE.with(|c| c.get())
+}
+
+#[cfg(not(test))]
+#[inline(always)]
+fn solve_every_edge() -> bool {
+    false
 }
 
 /// Each radius repair step multiplies the radius by this (until the minimum).
@@ -1188,9 +1255,11 @@ fn smooth_legs(
     let mut segments = Vec::with_capacity(sm.legs.len());
     let mut cost = 0.0;
     let mut over_cap_legs = 0;
-    for (j, leg) in sm.legs.iter().enumerate() {
+    for j in 0..sm.legs.len() {
         let kb = sm.wps[j + 1].headings.len();
-        let e = &leg.edges[chain[j] * kb + chain[j + 1]];
+        let idx = chain[j] * kb + chain[j + 1];
+        let path = sm.edge_path(j, idx)?;
+        let (leg, e) = (&sm.legs[j], &sm.legs[j].edges[idx]);
         match e.state {
             State::Good { cost: c } => cost += c,
             State::Bad(Failure::Deviation { cost: c, .. }) if leg.cap_relaxed => {
@@ -1199,7 +1268,7 @@ fn smooth_legs(
             }
             _ => unreachable!("run() returns only chains of checked, admitted legs"),
         }
-        segments.push(e.path);
+        segments.push(path);
     }
     let waypoints: Vec<Pose> = sm
         .wps
@@ -1666,6 +1735,46 @@ mod tests {
             clear > 100 && blocked > 100,
             "{clear} clear, {blocked} blocked"
         );
+    }
+
+    #[test]
+    fn the_chord_bound_leaves_every_curve_as_solving_every_edge() {
+        let mut rng = SplitMix64::new(31);
+        let (mut tried, mut repaired) = (0, 0);
+        while tried < 300 {
+            let mut grid = RiskGrid::uniform(80, 80, 5.0, 0.2).unwrap();
+            for _ in 0..rng.below(40) {
+                let c = Cell::new(rng.below(80) as u32, rng.below(80) as u32);
+                grid.set(c, 1.0).unwrap();
+            }
+            let n = 3 + rng.below(8) as usize;
+            let points: Vec<Point> = (0..n)
+                .map(|_| Point::new(rng.range_f64(10.0, 390.0), rng.range_f64(10.0, 390.0)))
+                .collect();
+            if !points.windows(2).all(|w| crate::los::segment_is_clear(&grid, w[0], w[1])) {
+                continue;
+            }
+            let r = rng.range_f64(2.0, 40.0);
+            let opts = SmoothOptions::new(r, r / 4.0);
+            let tuning = SmoothTuning::default();
+            let bounded = smooth_legs(&grid, &points, &opts, &tuning);
+            SOLVE_EVERY_EDGE.with(|c| c.set(true));
+            let every = smooth_legs(&grid, &points, &opts, &tuning);
+            SOLVE_EVERY_EDGE.with(|c| c.set(false));
+            match (&bounded, &every) {
+                (Ok((a, oa)), Ok((b, ob))) => {
+                    assert_eq!(format!("{a:?}"), format!("{b:?}"));
+                    assert_eq!(oa, ob);
+                    if a.min_radius_used_m < r || a.inserted_waypoints > 0 {
+                        repaired += 1;
+                    }
+                }
+                (Err(a), Err(b)) => assert_eq!(format!("{a:?}"), format!("{b:?}")),
+                _ => panic!("{bounded:?} vs {every:?}"),
+            }
+            tried += 1;
+        }
+        assert!(repaired > 10, "only {repaired} curves needed a repair");
     }
 
     #[test]
