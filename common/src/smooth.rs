@@ -1586,8 +1586,9 @@ const COARSE: usize = 4;
 ///
 /// The distance to the polyline changes by at most the arc length between two samples, so
 /// every `COARSE`-th sample of a leg is measured first, and the samples between two of them
-/// only when that bound lets them beat the maximum: the result is the maximum over all the
-/// samples, as if each had been measured.
+/// only when that bound lets them beat the maximum; and a whole leg is skipped when an exact
+/// bound of its distance to its local segments is below the maximum. The result is the
+/// maximum over all the samples, as if each had been measured.
 fn deviation_to_polyline(
     points: &[Point],
     segments: &[DubinsPath],
@@ -1613,8 +1614,38 @@ fn deviation_to_polyline(
         }
         near.sqrt()
     };
+    // An upper bound of every sample's distance on each leg: per piece (arc or straight), the
+    // exact largest distance to the nearest of its local polyline segments. Legs are scanned
+    // from the largest bound down, and a leg whose bound is below the maximum found so far
+    // cannot raise it: its samples are not computed.
+    let local_bound = |seg: &DubinsPath, o: usize| -> f64 {
+        let (lo, hi) = (o.saturating_sub(1), (o + 2).min(nseg));
+        if lo >= hi {
+            return f64::INFINITY;
+        }
+        geom::pieces(seg)
+            .iter()
+            .map(|piece| {
+                (lo..hi)
+                    .map(|k| geom::max_dist_to_segment(piece, points[k], points[k + 1]))
+                    .fold(f64::INFINITY, f64::min)
+            })
+            .fold(0.0, f64::max)
+    };
+    let mut legs: Vec<(f64, usize)> = segments
+        .iter()
+        .zip(orig_of)
+        .enumerate()
+        .map(|(j, (seg, &o))| (local_bound(seg, o), j))
+        .collect();
+    legs.sort_by(|x, y| y.0.total_cmp(&x.0).then(x.1.cmp(&y.1)));
     let mut coarse: Vec<(usize, f64, f64)> = Vec::new();
-    for (seg, &o) in segments.iter().zip(orig_of) {
+    for &(bound, j) in &legs {
+        // The margin covers the rounding between the exact bound and the sampled points.
+        if bound + 1e-9 * (1.0 + bound) < max2.sqrt() {
+            continue;
+        }
+        let (seg, o) = (&segments[j], orig_of[j]);
         // The arc lengths of `sample_many`: every `step` before the end, then the end.
         let len = seg.length();
         let step = if step.is_finite() && step > 0.0 {
