@@ -849,9 +849,7 @@ impl Smoother<'_> {
                 .filter(|&a| self.cost[j][a].is_finite())
                 .collect();
             if !reference {
-                order.sort_by(|&x, &y| {
-                    self.cost[j][x].total_cmp(&self.cost[j][y]).then(x.cmp(&y))
-                });
+                order.sort_by(|&x, &y| self.cost[j][x].total_cmp(&self.cost[j][y]).then(x.cmp(&y)));
             }
             for a in order {
                 let ca = self.cost[j][a];
@@ -1782,7 +1780,10 @@ mod tests {
             let points: Vec<Point> = (0..n)
                 .map(|_| Point::new(rng.range_f64(10.0, 390.0), rng.range_f64(10.0, 390.0)))
                 .collect();
-            if !points.windows(2).all(|w| crate::los::segment_is_clear(&grid, w[0], w[1])) {
+            if !points
+                .windows(2)
+                .all(|w| crate::los::segment_is_clear(&grid, w[0], w[1]))
+            {
                 continue;
             }
             let r = rng.range_f64(2.0, 40.0);
