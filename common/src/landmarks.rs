@@ -24,6 +24,9 @@ use crate::grid::{Cell, NO_FLY, RiskGrid};
 
 const SQRT2: f64 = std::f64::consts::SQRT_2;
 
+/// Seeds tried when the first ones lie in small pockets of the map.
+const SEED_TRIES: usize = 8;
+
 /// Most landmarks a set may hold (memory: 8 bytes per cell and landmark).
 pub const MAX_LANDMARKS: usize = 64;
 
@@ -58,13 +61,33 @@ impl Landmarks {
             return Err(LandmarkError::BadCount(count));
         }
         let n = grid.len();
-        let seed = (0..n)
+        let flyable = (0..n).filter(|&i| !grid.is_no_fly_at(i)).count();
+        let mut seed = (0..n)
             .find(|&i| !grid.is_no_fly_at(i))
             .ok_or(LandmarkError::NoFlyableCell)?;
         let mut field = vec![f64::INFINITY; n];
         let mut ring = Vec::new();
-        // The seed only finds the first landmark: the cell farthest from it.
-        dijkstra(grid, seed, &mut field, &mut ring);
+        // The seed only finds the first landmark: the cell farthest from it. Every landmark
+        // lies in the seed's component, so a seed in a small pocket (reaching less than half
+        // of the flyable cells) is replaced by the first cell it does not reach, a few times.
+        let mut best: Option<(usize, usize)> = None; // (cells reached, seed)
+        for _ in 0..SEED_TRIES {
+            dijkstra(grid, seed, &mut field, &mut ring);
+            let reached = field.iter().filter(|d| d.is_finite()).count();
+            if best.is_none_or(|(r, _)| reached > r) {
+                best = Some((reached, seed));
+            }
+            match (0..n).find(|&i| field[i].is_infinite() && !grid.is_no_fly_at(i)) {
+                Some(next) if 2 * reached < flyable => seed = next,
+                _ => break,
+            }
+        }
+        if let Some((_, s)) = best
+            && s != seed
+        {
+            seed = s;
+            dijkstra(grid, seed, &mut field, &mut ring);
+        }
         let mut nearest = vec![f64::INFINITY; n];
         let mut next = farthest(&field).unwrap_or(seed);
         let mut cells = Vec::with_capacity(count);
@@ -394,6 +417,23 @@ mod tests {
         // On a uniform map the first two landmarks are opposite corners.
         let corner = |c: Cell| (c.x == 0 || c.x == 49) && (c.y == 0 || c.y == 39);
         assert!(corner(cells[0]) && corner(cells[1]), "{cells:?}");
+    }
+
+    #[test]
+    fn a_walled_pocket_does_not_take_the_landmarks() {
+        // A 2 x 2 pocket in the top-left corner, walled off from the rest.
+        let mut g = RiskGrid::uniform(40, 30, 5.0, 0.3).unwrap();
+        for i in 0..3 {
+            g.set(Cell::new(2, i), 1.0).unwrap();
+            g.set(Cell::new(i, 2), 1.0).unwrap();
+        }
+        let lm = Landmarks::build(&g, 3).unwrap();
+        assert_eq!(lm.count(), 3);
+        for c in lm.cells() {
+            assert!(c.x > 2 || c.y > 2, "landmark {c} is in the pocket");
+        }
+        // And they bound costs across the main area.
+        assert!(lm.lower_bound(&g, Cell::new(5, 5), Cell::new(39, 29)) > 0.0);
     }
 
     #[test]

@@ -824,9 +824,9 @@ impl Smoother<'_> {
     /// `self.dirty` are kept from the previous run, since nothing before them changed.
     ///
     /// An edge is solved only when it could improve its end's best cost: a Dubins path is
-    /// never shorter than its chord, so when `cost + chord` already reaches the best cost of
-    /// the end heading the edge cannot win (the comparison below is strict, and the margin
-    /// covers rounding), and the result is the one of solving every edge.
+    /// never shorter than its chord, so when `cost + chord` does not beat the best cost of
+    /// the end heading the edge cannot either (a margin on the chord covers rounding), and
+    /// the result is the one of solving every edge.
     fn best_chain(&mut self) -> Result<Result<Vec<usize>, usize>, DubinsError> {
         let n = self.wps.len();
         if self.cost.is_empty() {
