@@ -55,7 +55,8 @@ pub struct Landmarks {
 
 impl Landmarks {
     /// Places `count` landmarks on `grid` (farthest-point selection, deterministic) and
-    /// computes their motion costs: `count + 1` full Dijkstra searches.
+    /// computes their motion costs: `count + 1` full Dijkstra searches (up to
+    /// `count + 9` when the first seeds lie in small walled pockets).
     pub fn build(grid: &RiskGrid, count: usize) -> Result<Self, LandmarkError> {
         if count == 0 || count > MAX_LANDMARKS {
             return Err(LandmarkError::BadCount(count));
