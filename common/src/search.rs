@@ -684,15 +684,7 @@ impl Searcher {
                 let r_goal = grid.risk(goal);
                 let edge = |ra: f64, rb: f64, half: f64| (ra + rb) * half;
                 if let Some(lm) = landmarks {
-                    let goal_row = lm.row(grid.index(goal));
-                    let heur = move |i: usize, r_n: f64, d: f64| {
-                        let eq11 = risk_heuristic(r_n, r_goal, d, cs, r_min);
-                        k * eq11.max(landmarks::bound(lm.row(i), goal_row))
-                    };
-                    // A landmark term changes by at most the costliest move (risk 1).
-                    let step = (0.5 + SQRT2 * r_min).max(SQRT2);
-                    let spread = cs * (SQRT2 + k * step);
-                    return self.start_run(grid, start, goal, region, budget, spread, edge, heur);
+                    return self.run_guided(grid, start, goal, region, budget, k, lm);
                 }
                 let heur =
                     move |_: usize, r_n: f64, d: f64| k * risk_heuristic(r_n, r_goal, d, cs, r_min);
@@ -713,6 +705,36 @@ impl Searcher {
                 self.start_run(grid, start, goal, region, budget, spread, edge, heur)
             }
         }
+    }
+
+    /// riskA* with the landmark bounds beside Eq. 11. Kept out of line, so that the engine
+    /// instances of the unguided searches are compiled as before (inlined here too, the
+    /// Eq. 11 search ran about 1 % more instructions).
+    #[allow(clippy::too_many_arguments)]
+    #[inline(never)]
+    fn run_guided<R: Region>(
+        &mut self,
+        grid: &RiskGrid,
+        start: Cell,
+        goal: Cell,
+        region: &R,
+        budget: &Budget<'_>,
+        k: f64,
+        lm: &Landmarks,
+    ) -> Result<GridPath, PlanError> {
+        let cs = grid.cell_size_m();
+        let r_min = grid.min_flyable_risk();
+        let r_goal = grid.risk(goal);
+        let edge = |ra: f64, rb: f64, half: f64| (ra + rb) * half;
+        let goal_row = lm.row(grid.index(goal));
+        let heur = move |i: usize, r_n: f64, d: f64| {
+            let eq11 = risk_heuristic(r_n, r_goal, d, cs, r_min);
+            k * eq11.max(landmarks::bound(lm.row(i), goal_row))
+        };
+        // A landmark term changes by at most the costliest move (risk 1).
+        let step = (0.5 + SQRT2 * r_min).max(SQRT2);
+        let spread = cs * (SQRT2 + k * step);
+        self.start_run(grid, start, goal, region, budget, spread, edge, heur)
     }
 
     #[allow(clippy::too_many_arguments)]
