@@ -133,8 +133,25 @@ fn pathfinding_riskastar(grid: &RiskGrid, start: Cell, goal: Cell) -> Option<f64
 }
 
 fn ours(s: &mut Searcher, grid: &RiskGrid, q: Query, k: f64) -> Option<(f64, u64)> {
+    ours_guided(s, grid, q, k, None)
+}
+
+/// riskA* (k) on one query, guided by `lm` when given: `(cost, expanded)`, `None` without a
+/// path.
+fn ours_guided(
+    s: &mut Searcher,
+    grid: &RiskGrid,
+    q: Query,
+    k: f64,
+    lm: Option<&Landmarks>,
+) -> Option<(f64, u64)> {
     let o = PlanOptions::riskastar(k);
-    match s.search(grid, q.0, q.1, &o, &Everywhere, &Budget::unlimited()) {
+    let (region, budget) = (&Everywhere, &Budget::unlimited());
+    let r = match lm {
+        Some(lm) => s.search_guided(grid, q.0, q.1, &o, region, budget, lm),
+        None => s.search(grid, q.0, q.1, &o, region, budget),
+    };
+    match r {
         Ok(p) => Some((p.cost, p.expanded)),
         Err(PlanError::NoPath { .. }) => None,
         Err(e) => panic!("query {q:?}: {e}"),
@@ -479,16 +496,18 @@ fn main() {
         }
     }
 
+    // The instances of the landmark and the two post-optimization parts.
+    let po_sets: Vec<(&str, &RiskGrid, &[Query])> = vec![
+        ("Paris_1_256", &paris, &pq),
+        ("random 512x512", &g512, &q512),
+        ("random 339x131 (grid 0)", &g339[0].0, &g339[0].1),
+        ("built-in city 339x131", &city, &qcity),
+        ("random 1000x1000", &g1k, &q1k),
+    ];
+
     // Landmark bounds (common::landmarks, beyond the paper) against Eq. 11 alone, riskA*
     // k = 1 and the paper's k = 0.75, the same queries; equal costs checked on every query.
     if on("alt") {
-        let sets: Vec<(&str, &RiskGrid, &[Query])> = vec![
-            ("Paris_1_256", &paris, &pq),
-            ("random 512x512", &g512, &q512),
-            ("random 339x131 (10 grids)", &g339[0].0, &g339[0].1),
-            ("built-in city 339x131", &city, &qcity),
-            ("random 1000x1000, across", &g1k, &q1k),
-        ];
         println!(
             "\n| instance | k | landmarks | build ms | memory MiB | expanded | Eq. 11 ms/query | guided ms/query | speed-up |"
         );
@@ -502,16 +521,18 @@ fn main() {
             .and_then(|i| args.get(i + 1).cloned());
         // Under `cargo test` one landmark count is enough to run the checks.
         let counts: &[usize] = if under_test { &[8] } else { &[8, 16] };
-        for (name, g0, q0) in sets {
+        for &(name, g0, q0) in &po_sets {
             if pick.as_deref().is_some_and(|p| !name.contains(p)) {
                 continue;
             }
             // The 339 x 131 row runs over all ten grids (one landmark set each).
-            let instances: Vec<(&RiskGrid, &[Query])> = if name.starts_with("random 339") {
-                g339.iter().map(|(g, q)| (g, q.as_slice())).collect()
-            } else {
-                vec![(g0, q0)]
-            };
+            let (name, instances): (&str, Vec<(&RiskGrid, &[Query])>) =
+                if name.starts_with("random 339") {
+                    let all = g339.iter().map(|(g, q)| (g, q.as_slice())).collect();
+                    ("random 339x131 (10 grids)", all)
+                } else {
+                    (name, vec![(g0, q0)])
+                };
             let reps = if name.contains("1000") {
                 reps.min(3)
             } else {
@@ -532,27 +553,9 @@ fn main() {
                         let lm = Landmarks::build(g, count).expect("landmarks");
                         build += t.elapsed();
                         mem = mem.max(lm.memory_bytes());
-                        let o = PlanOptions::riskastar(k);
                         let mut s = Searcher::new();
                         let run = |s: &mut Searcher, q: Query, guided: bool| {
-                            let r = if guided {
-                                s.search_guided(
-                                    g,
-                                    q.0,
-                                    q.1,
-                                    &o,
-                                    &Everywhere,
-                                    &Budget::unlimited(),
-                                    &lm,
-                                )
-                            } else {
-                                s.search(g, q.0, q.1, &o, &Everywhere, &Budget::unlimited())
-                            };
-                            match r {
-                                Ok(p) => Some((p.cost, p.expanded)),
-                                Err(PlanError::NoPath { .. }) => None,
-                                Err(e) => panic!("{name} {q:?}: {e}"),
-                            }
+                            ours_guided(s, g, q, k, guided.then_some(&lm))
                         };
                         for &q in qs {
                             let a = run(&mut s, q, false);
@@ -655,15 +658,6 @@ fn main() {
             }
         }
     }
-
-    // The instances of the two post-optimization parts.
-    let po_sets: Vec<(&str, &RiskGrid, &[Query])> = vec![
-        ("Paris_1_256", &paris, &pq),
-        ("random 512x512", &g512, &q512),
-        ("random 339x131 (grid 0)", &g339[0].0, &g339[0].1),
-        ("built-in city 339x131", &city, &qcity),
-        ("random 1000x1000", &g1k, &q1k),
-    ];
 
     // k = 0.75 (the paper's default) for reference, and post-optimization cost.
     if on("post") {
