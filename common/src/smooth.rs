@@ -1144,6 +1144,24 @@ fn smooth_legs(
     opts: &SmoothOptions,
     tuning: &SmoothTuning,
 ) -> Result<(Trajectory, Vec<usize>), SmoothError> {
+    smooth_legs_with(grid, points, opts, tuning, Deviation::Measure)
+}
+
+/// Whether [`smooth_legs_with`] measures the curve's deviation from its polyline.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Deviation {
+    Measure,
+    /// `max_deviation_m` is NaN: the caller measures a larger curve this one is part of.
+    Skip,
+}
+
+fn smooth_legs_with(
+    grid: &RiskGrid,
+    points: &[Point],
+    opts: &SmoothOptions,
+    tuning: &SmoothTuning,
+    deviation: Deviation,
+) -> Result<(Trajectory, Vec<usize>), SmoothError> {
     opts.validate()?;
     tuning.validate(opts)?;
     if points.is_empty() {
@@ -1277,7 +1295,10 @@ fn smooth_legs(
     let min_radius_used_m = sm.legs.iter().map(|l| l.radius).fold(f64::MAX, f64::min);
     let step = deviation_step(grid, min_radius_used_m);
     let orig_of: Vec<usize> = sm.legs.iter().map(|l| l.orig).collect();
-    let max_deviation_m = deviation_to_polyline(points, &segments, &orig_of, step);
+    let max_deviation_m = match deviation {
+        Deviation::Measure => deviation_to_polyline(points, &segments, &orig_of, step),
+        Deviation::Skip => f64::NAN,
+    };
     Ok((
         Trajectory {
             length_m: segments.iter().map(DubinsPath::length).sum(),
@@ -1467,7 +1488,9 @@ fn splice(
     let mut stretch_pts = Vec::with_capacity(qj - qi + 1);
     stretch_pts.push(stretch_start);
     stretch_pts.extend_from_slice(&points[qi + 1..=qj]);
-    let (mid, mid_orig) = smooth_legs(grid, &stretch_pts, opts, &stretch_tuning).ok()?;
+    // Its deviation is measured below, with the whole curve's.
+    let (mid, mid_orig) =
+        smooth_legs_with(grid, &stretch_pts, opts, &stretch_tuning, Deviation::Skip).ok()?;
     if mid.segments.is_empty() {
         return None;
     }
@@ -1630,20 +1653,41 @@ fn deviation_to_polyline(
             })
             .fold(0.0, f64::max)
     };
+    // A looser bound that needs no search over angles (`geom::max_dist_to_segment_bound`)
+    // orders the legs; the exact one is only computed for a leg the loose one cannot skip.
+    let loose_bound = |seg: &DubinsPath, o: usize| -> f64 {
+        let (lo, hi) = (o.saturating_sub(1), (o + 2).min(nseg));
+        if lo >= hi {
+            return f64::INFINITY;
+        }
+        geom::pieces(seg)
+            .iter()
+            .map(|piece| {
+                let hull = geom::Hull::of(piece);
+                (lo..hi)
+                    .map(|k| geom::max_dist_to_segment_bound(&hull, points[k], points[k + 1]))
+                    .fold(f64::INFINITY, f64::min)
+            })
+            .fold(0.0, f64::max)
+    };
+    // The margin covers the rounding between a bound and the sampled points.
+    let below_max = |bound: f64, max2: f64| bound + 1e-9 * (1.0 + bound) < max2.sqrt();
     let mut legs: Vec<(f64, usize)> = segments
         .iter()
         .zip(orig_of)
         .enumerate()
-        .map(|(j, (seg, &o))| (local_bound(seg, o), j))
+        .map(|(j, (seg, &o))| (loose_bound(seg, o), j))
         .collect();
     legs.sort_by(|x, y| y.0.total_cmp(&x.0).then(x.1.cmp(&y.1)));
     let mut coarse: Vec<(usize, f64, f64)> = Vec::new();
-    for &(bound, j) in &legs {
-        // The margin covers the rounding between the exact bound and the sampled points.
-        if bound + 1e-9 * (1.0 + bound) < max2.sqrt() {
-            continue;
+    for &(loose, j) in &legs {
+        if below_max(loose, max2) {
+            break; // and so is every leg after it
         }
         let (seg, o) = (&segments[j], orig_of[j]);
+        if below_max(local_bound(seg, o), max2) {
+            continue;
+        }
         // The arc lengths of `sample_many`: every `step` before the end, then the end.
         let len = seg.length();
         let step = if step.is_finite() && step > 0.0 {

@@ -140,11 +140,11 @@ fn cell_of(grid: &RiskGrid, p: Point) -> Cell {
 }
 
 /// Pushes the angles `base + k*2pi` that lie in `[lo, hi]`.
-fn push_angles(out: &mut Vec<f64>, base: f64, lo: f64, hi: f64) {
+fn push_angles(mut out: impl FnMut(f64), base: f64, lo: f64, hi: f64) {
     let k0 = ((lo - base) / TAU).ceil() as i64;
     let k1 = ((hi - base) / TAU).floor() as i64;
     for k in k0..=k1 {
-        out.push(base + k as f64 * TAU);
+        out(base + k as f64 * TAU);
     }
 }
 
@@ -210,13 +210,13 @@ fn walk_arc(
     }
     for k in ((x0 / cs).ceil() as i64)..=((x1 / cs).floor() as i64) {
         let b = ((k as f64 * cs - c.x_m) / r).clamp(-1.0, 1.0).acos();
-        push_angles(&mut cuts, b, lo, hi);
-        push_angles(&mut cuts, -b, lo, hi);
+        push_angles(|x| cuts.push(x), b, lo, hi);
+        push_angles(|x| cuts.push(x), -b, lo, hi);
     }
     for k in ((y0 / cs).ceil() as i64)..=((y1 / cs).floor() as i64) {
         let b = ((k as f64 * cs - c.y_m) / r).clamp(-1.0, 1.0).asin();
-        push_angles(&mut cuts, b, lo, hi);
-        push_angles(&mut cuts, std::f64::consts::PI - b, lo, hi);
+        push_angles(|x| cuts.push(x), b, lo, hi);
+        push_angles(|x| cuts.push(x), std::f64::consts::PI - b, lo, hi);
     }
     cuts.retain(|&phi| (lo..=hi).contains(&phi));
     cuts.sort_by(f64::total_cmp);
@@ -338,21 +338,91 @@ pub(crate) fn max_dist_to_segment(piece: &Piece, a: Point, b: Point) -> f64 {
             } else {
                 (a0 + sweep, a0)
             };
-            let mut cand = vec![lo, hi];
+            let mut cand = Angles::default();
+            cand.push(lo);
+            cand.push(hi);
             let normal = (b.y_m - a.y_m).atan2(b.x_m - a.x_m) + FRAC_PI_2;
             let from_a = (a.y_m - c.y_m).atan2(a.x_m - c.x_m);
             let from_b = (b.y_m - c.y_m).atan2(b.x_m - c.x_m);
             for base in [normal, from_a, from_b] {
-                push_angles(&mut cand, base, lo, hi);
-                push_angles(&mut cand, base + std::f64::consts::PI, lo, hi);
+                push_angles(|x| cand.push(x), base, lo, hi);
+                push_angles(|x| cand.push(x), base + std::f64::consts::PI, lo, hi);
             }
-            cand.iter()
+            cand.as_slice()
+                .iter()
                 .map(|&phi| {
                     let p = Point::new(c.x_m + r * phi.cos(), c.y_m + r * phi.sin());
                     dist_to_segment(a, b, p)
                 })
                 .fold(0.0, f64::max)
         }
+    }
+}
+
+/// What [`max_dist_to_segment_bound`] needs of a piece, computed once for all the segments
+/// it is measured against.
+#[derive(Debug, Clone, Copy)]
+pub(crate) enum Hull {
+    /// A straight piece between two points.
+    Line(Point, Point),
+    /// An arc of at most half a turn: its ends and its sagitta.
+    Minor(Point, Point, f64),
+    /// A longer arc: its circle.
+    Disk(Point, f64),
+}
+
+impl Hull {
+    pub(crate) fn of(piece: &Piece) -> Hull {
+        match piece.shape {
+            Shape::Line { a, b } => Hull::Line(a, b),
+            Shape::Arc { c, r, a0, sweep } if sweep.abs() <= std::f64::consts::PI => {
+                let at = |phi: f64| {
+                    let (s, co) = phi.sin_cos();
+                    Point::new(c.x_m + r * co, c.y_m + r * s)
+                };
+                Hull::Minor(at(a0), at(a0 + sweep), r * (1.0 - (0.5 * sweep).cos()))
+            }
+            Shape::Arc { c, r, .. } => Hull::Disk(c, r),
+        }
+    }
+}
+
+/// An upper bound of [`max_dist_to_segment`] without its search over candidate angles: on
+/// a line the exact value; on an arc of at most half a turn, the larger of its ends'
+/// distances plus its sagitta (every point of such an arc lies within the sagitta of a point
+/// of its chord, and the distance to a segment is convex along the chord); on a longer arc,
+/// the centre's distance plus the radius.
+pub(crate) fn max_dist_to_segment_bound(hull: &Hull, a: Point, b: Point) -> f64 {
+    match *hull {
+        Hull::Line(p, q) => dist_to_segment(a, b, p).max(dist_to_segment(a, b, q)),
+        Hull::Minor(p, q, sag) => dist_to_segment(a, b, p).max(dist_to_segment(a, b, q)) + sag,
+        Hull::Disk(c, r) => dist_to_segment(a, b, c) + r,
+    }
+}
+
+/// The candidate angles of [`max_dist_to_segment`] without a heap allocation: the two ends
+/// and each of six directions at most twice (a piece turns at most once round its circle, so
+/// its angle range is at most a turn wide): 14, with room to spare.
+#[derive(Default)]
+struct Angles {
+    v: [f64; 32],
+    n: usize,
+}
+
+impl Angles {
+    fn push(&mut self, x: f64) {
+        debug_assert!(
+            self.n < self.v.len(),
+            "more candidate angles than a piece can have"
+        );
+        if self.n < self.v.len() {
+            self.v[self.n] = x;
+            self.n += 1;
+        }
+    }
+
+    fn as_slice(&self) -> &[f64] {
+        &self.v[..self.n]
     }
 }
 
@@ -576,5 +646,50 @@ mod tests {
             assert!(exact >= sampled - 1e-9, "exact {exact} < sampled {sampled}");
             assert!(exact <= sampled + step, "exact {exact} > sampled {sampled}");
         }
+    }
+
+    #[test]
+    fn the_loose_deviation_bound_is_above_the_exact_one() {
+        let mut rng = crate::rng::SplitMix64::new(23);
+        let (mut minor, mut disk, mut tight) = (0, 0, 0);
+        for _ in 0..2000 {
+            let (q0, q1) = (
+                random_pose(&mut rng, 0.0, 10.0),
+                random_pose(&mut rng, 0.0, 10.0),
+            );
+            let path = DubinsPath::shortest(q0, q1, rng.range_f64(0.3, 4.0)).unwrap();
+            // Against the leg's own chord and against unrelated segments.
+            let (a, b) = if rng.below(2) == 0 {
+                (q0.point(), q1.point())
+            } else {
+                (
+                    random_pose(&mut rng, -5.0, 15.0).point(),
+                    random_pose(&mut rng, -5.0, 15.0).point(),
+                )
+            };
+            for piece in pieces(&path) {
+                let hull = Hull::of(&piece);
+                match hull {
+                    Hull::Minor(..) => minor += 1,
+                    Hull::Disk(..) => disk += 1,
+                    Hull::Line(..) => {}
+                }
+                let exact = max_dist_to_segment(&piece, a, b);
+                let loose = max_dist_to_segment_bound(&hull, a, b);
+                assert!(
+                    loose >= exact - 1e-12,
+                    "{hull:?}: loose {loose} < exact {exact}"
+                );
+                if let Hull::Line(..) = hull {
+                    assert_eq!(loose, exact);
+                } else if loose <= exact + 1e-3 * (1.0 + exact) {
+                    tight += 1;
+                }
+            }
+        }
+        assert!(
+            minor > 500 && disk > 50 && tight > 50,
+            "{minor} {disk} {tight}"
+        );
     }
 }
