@@ -221,8 +221,9 @@ fn angle(v: V2) -> f64 {
 }
 
 /// Normalised segment lengths `[t, p, q]` (radians, radii, radians) of `word`, or `None` when
-/// the word cannot join the poses.
-fn solve(word: Word, u: &Unit) -> Option<[f64; 3]> {
+/// the word cannot join the poses, or when its straight alone is at least `beat` long (then
+/// its total, arcs being >= 0, could not be below `beat`: the angles are not computed).
+fn solve(word: Word, u: &Unit, beat: f64) -> Option<[f64; 3]> {
     let (s0, c0) = u.sc0;
     let (s1, c1) = u.sc1;
     // Turning-circle centres (unit radius): left and right of the start and of the goal.
@@ -242,6 +243,9 @@ fn solve(word: Word, u: &Unit) -> Option<[f64; 3]> {
                 // between the arc and the arc plus a full loop.)
                 let turn = if left { u.th1 - u.th0 } else { u.th0 - u.th1 };
                 return Some([arc(turn), 0.0, 0.0]);
+            }
+            if d >= beat {
+                return None;
             }
             let psi = angle(v);
             Some(if left {
@@ -264,6 +268,9 @@ fn solve(word: Word, u: &Unit) -> Option<[f64; 3]> {
                 return None;
             }
             let p = p2.max(0.0).sqrt();
+            if p >= beat {
+                return None;
+            }
             let off = 2.0_f64.atan2(p);
             Some(if left_first {
                 let psi = angle(v) + off;
@@ -358,7 +365,10 @@ impl DubinsPath {
         let u = Unit::new(q0, q1, rho);
         let mut best: Option<(Word, [f64; 3], f64)> = None;
         for &w in words {
-            if let Some(p) = solve(w, &u) {
+            // A word whose straight alone is not shorter than the best total so far cannot
+            // win (the comparison below is strict), so its angles are not computed.
+            let beat = best.map_or(f64::INFINITY, |b| b.2);
+            if let Some(p) = solve(w, &u, beat) {
                 let total = p[0] + p[1] + p[2];
                 if best.is_none_or(|b| total < b.2) {
                     best = Some((w, p, total));
@@ -378,7 +388,7 @@ impl DubinsPath {
     pub fn path_of_word(q0: Pose, q1: Pose, rho: f64, word: Word) -> Result<Self, DubinsError> {
         check_inputs(q0, q1, rho)?;
         let u = Unit::new(q0, q1, rho);
-        solve(word, &u)
+        solve(word, &u, f64::INFINITY)
             .map(|p| Self::from_unit(q0, rho, word, p))
             .ok_or(DubinsError::NoPath(word))
     }
@@ -523,6 +533,46 @@ mod tests {
         (a.x_m - b.x_m).abs() <= tol
             && (a.y_m - b.y_m).abs() <= tol
             && wrap_pi(a.heading_rad - b.heading_rad).abs() <= tol
+    }
+
+    /// Skipping the words whose straight cannot beat the best total picks exactly the path
+    /// that solving every word and keeping the first strictly shortest picks.
+    #[test]
+    fn skipping_hopeless_words_picks_the_same_path() {
+        let mut rng = crate::rng::SplitMix64::new(31);
+        let mut words = Word::ALL;
+        for t in 0..20000 {
+            let span = if t % 2 == 0 { 50.0 } else { 3.0 };
+            let mut pose = || {
+                Pose::new(
+                    rng.range_f64(-span, span),
+                    rng.range_f64(-span, span),
+                    rng.range_f64(-4.0, 4.0),
+                )
+            };
+            let (q0, q1) = (pose(), pose());
+            let rho = rng.range_f64(0.5, 20.0);
+            // Callers pass their own lists and orders; rotate through a few.
+            words.rotate_left(1);
+            let sub = &words[..2 + t % 5];
+            let u = Unit::new(q0, q1, rho);
+            let mut want: Option<(Word, [f64; 3], f64)> = None;
+            for &w in sub {
+                if let Some(p) = solve(w, &u, f64::INFINITY) {
+                    let total = p[0] + p[1] + p[2];
+                    if want.is_none_or(|b| total < b.2) {
+                        want = Some((w, p, total));
+                    }
+                }
+            }
+            let got = DubinsPath::shortest_among(q0, q1, rho, sub);
+            match want {
+                Some((w, p, _)) => {
+                    assert_eq!(got.unwrap(), DubinsPath::from_unit(q0, rho, w, p));
+                }
+                None => assert!(got.is_err()),
+            }
+        }
     }
 
     #[test]
