@@ -519,11 +519,14 @@ impl Trajectory {
         let cs = grid.cell_size_m();
         let piece = cs;
         let reach = piece + step + 1e-6 * cs;
-        let short = 0.5 * cs;
+        // Compared squared: a chord a rounding longer than half a cell still stays in the
+        // 3 x 3 block round its start cell.
+        let short2 = 0.25 * cs * cs;
         let mut block: Option<(Cell, bool)> = None;
         // A chord from `a` to `b` (the samples' order), walked unless a shortcut applies.
         let mut chord_clear = |a: Point, b: Point| {
-            if a.dist(b) <= short
+            let (dx, dy) = (b.x_m - a.x_m, b.y_m - a.y_m);
+            if dx * dx + dy * dy <= short2
                 && let Some(c) = grid.cell_at(a)
             {
                 let free = match block {
@@ -567,6 +570,11 @@ impl Trajectory {
                     }
                 };
                 if is_far && open.is_none() {
+                    // Every later sample on this piece would end here too: go on from two
+                    // steps before the piece's end (or the leg's), which is still on it (the
+                    // loop's own tests place the samples from there exactly).
+                    let piece_end = seg_start + ((pi + 1) as f64 * piece).min(l);
+                    k = k.max(((piece_end / step).floor() as usize).saturating_sub(2));
                     continue;
                 }
                 let p = sampler.sample(t).point();
