@@ -1646,37 +1646,20 @@ fn deviation_to_polyline(
     // An upper bound of every sample's distance on each leg: per piece (arc or straight), the
     // exact largest distance to the nearest of its local polyline segments. Legs are scanned
     // from the largest bound down, and a leg whose bound is below the maximum found so far
-    // cannot raise it: its samples are not computed.
-    let local_bound = |seg: &DubinsPath, o: usize| -> f64 {
-        let (lo, hi) = (o.saturating_sub(1), (o + 2).min(nseg));
-        if lo >= hi {
-            return f64::INFINITY;
-        }
-        geom::pieces(seg)
-            .iter()
-            .map(|piece| {
-                (lo..hi)
-                    .map(|k| geom::max_dist_to_segment(piece, points[k], points[k + 1]))
-                    .fold(f64::INFINITY, f64::min)
-            })
-            .fold(0.0, f64::max)
+    // cannot raise it: its samples are not computed. A looser bound that needs no search over
+    // angles (`geom::max_dist_to_segment_bound`) orders the legs; the exact one is only
+    // computed for a leg the loose one cannot skip.
+    let local_bound = |seg: &DubinsPath, o: usize| {
+        leg_bound(points, seg, o, |piece| {
+            let piece = *piece;
+            move |a, b| geom::max_dist_to_segment(&piece, a, b)
+        })
     };
-    // A looser bound that needs no search over angles (`geom::max_dist_to_segment_bound`)
-    // orders the legs; the exact one is only computed for a leg the loose one cannot skip.
-    let loose_bound = |seg: &DubinsPath, o: usize| -> f64 {
-        let (lo, hi) = (o.saturating_sub(1), (o + 2).min(nseg));
-        if lo >= hi {
-            return f64::INFINITY;
-        }
-        geom::pieces(seg)
-            .iter()
-            .map(|piece| {
-                let hull = geom::Hull::of(piece);
-                (lo..hi)
-                    .map(|k| geom::max_dist_to_segment_bound(&hull, points[k], points[k + 1]))
-                    .fold(f64::INFINITY, f64::min)
-            })
-            .fold(0.0, f64::max)
+    let loose_bound = |seg: &DubinsPath, o: usize| {
+        leg_bound(points, seg, o, |piece| {
+            let hull = geom::Hull::of(piece);
+            move |a, b| geom::max_dist_to_segment_bound(&hull, a, b)
+        })
     };
     // The margin covers the rounding between a bound and the sampled points.
     let below_max = |bound: f64, max2: f64| bound + 1e-9 * (1.0 + bound) < max2.sqrt();
@@ -1740,6 +1723,32 @@ fn deviation_to_polyline(
         }
     }
     max2.sqrt()
+}
+
+/// A bound of the distance from every point of leg `seg` (smoothed from input segment `o`)
+/// to the polyline `points`: per piece, the smallest of `per_piece(piece)(a, b)` over the
+/// leg's local segments `a -> b` (the one it was smoothed from and its neighbours); the
+/// largest over the pieces. Infinite when the leg has no local segment.
+fn leg_bound<G: Fn(Point, Point) -> f64>(
+    points: &[Point],
+    seg: &DubinsPath,
+    o: usize,
+    per_piece: impl Fn(&geom::Piece) -> G,
+) -> f64 {
+    let nseg = points.len().saturating_sub(1);
+    let (lo, hi) = (o.saturating_sub(1), (o + 2).min(nseg));
+    if lo >= hi {
+        return f64::INFINITY;
+    }
+    geom::pieces(seg)
+        .iter()
+        .map(|piece| {
+            let to = per_piece(piece);
+            (lo..hi)
+                .map(|k| to(points[k], points[k + 1]))
+                .fold(f64::INFINITY, f64::min)
+        })
+        .fold(0.0, f64::max)
 }
 
 #[cfg(test)]
