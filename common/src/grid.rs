@@ -123,7 +123,26 @@ pub struct RiskGrid {
     /// Smallest flyable risk-cost actually present (the `r_c,min` of Eq. 10-11).
     min_flyable: f64,
     geo: Option<GeoRef>,
+    /// The [`RiskGrid::clearance_field`], built when first asked for and dropped by every
+    /// write. Not part of the value: skipped by serde and by `==`.
+    #[serde(skip)]
+    clearance: ClearanceCache,
 }
+
+/// Cached [`RiskGrid::clearance_field`]. Equal to every other one, so that two grids with
+/// the same cells compare equal whether or not one of them has built its field.
+#[derive(Debug, Clone, Default)]
+struct ClearanceCache(std::sync::OnceLock<Box<[u8]>>);
+
+impl PartialEq for ClearanceCache {
+    fn eq(&self, _: &Self) -> bool {
+        true
+    }
+}
+
+/// Largest value of the [`RiskGrid::clearance_field`]: cells farther than this from every
+/// no-fly cell and the map's edge hold it.
+pub const CLEARANCE_CAP: u8 = u8::MAX;
 
 impl RiskGrid {
     /// Builds a grid from row-major values (top row first). Values must lie in `[0, 1]`;
@@ -178,6 +197,7 @@ impl RiskGrid {
             cells,
             min_flyable: 1.0,
             geo: None,
+            clearance: ClearanceCache::default(),
         };
         g.recompute_min();
         Ok(g)
@@ -318,6 +338,7 @@ impl RiskGrid {
         let i = self.index(c);
         let v = value.max(self.r_min as f32);
         self.cells[i] = v;
+        self.clearance = ClearanceCache::default();
         if (v as f64) < self.min_flyable {
             self.min_flyable = v as f64;
         }
@@ -374,6 +395,7 @@ impl RiskGrid {
                 *d = s.max(floor);
             }
         }
+        self.clearance = ClearanceCache::default();
         self.recompute_min();
         Ok(old)
     }
@@ -429,6 +451,88 @@ impl RiskGrid {
         p.x_m >= 0.0 && p.y_m >= 0.0 && p.x_m <= self.width_m() && p.y_m <= self.height_m()
     }
 
+    /// For each cell (row-major, like [`RiskGrid::values`]), the Chebyshev distance in cells
+    /// to the nearest no-fly cell or position off the map, at most [`CLEARANCE_CAP`]: 0 on a
+    /// no-fly cell, 1 on a flyable cell with a no-fly cell or the map's edge among its eight
+    /// neighbours, and `d` where the `(2d - 1) x (2d - 1)` block round the cell is all
+    /// flyable and on the map but the next ring is not.
+    ///
+    /// Safety checks use it to pass a stretch of a curve or segment without walking its
+    /// cells when every cell within its reach is flyable (one lookup instead of a block
+    /// scan). Built on the first call (two passes over the map, one byte per cell) and kept
+    /// until the grid is written; grids shared between threads build it once.
+    pub fn clearance_field(&self) -> &[u8] {
+        self.clearance.0.get_or_init(|| self.build_clearance())
+    }
+
+    /// The [`RiskGrid::clearance_field`] if it has been built, without building it: for
+    /// checks that may use it but should not pay a pass over a large map for one query.
+    pub fn clearance_field_if_built(&self) -> Option<&[u8]> {
+        self.clearance.0.get().map(|b| &b[..])
+    }
+
+    /// Whether, by `field` (this grid's [`RiskGrid::clearance_field`]), every cell that a
+    /// curve or segment whose points lie within `reach_m` metres of `p` along each axis can
+    /// touch is flyable and on the map. `false` means "not shown": the caller walks the
+    /// cells.
+    ///
+    /// Such points lie in cells at most `floor(reach_m / cs) + 1` columns
+    /// or rows from `p`'s cell; a touch on a cell's closed boundary adds one, and rounding of
+    /// the caller's geometry one more, so a field value above `floor(reach_m / cs) + 3`
+    /// settles it.
+    #[inline]
+    pub fn clear_within(&self, field: &[u8], p: Point, reach_m: f64) -> bool {
+        let r = reach_m / self.cell_size_m;
+        if !(r >= 0.0 && r < (CLEARANCE_CAP - 3) as f64) {
+            return false;
+        }
+        match self.cell_at(p) {
+            Some(c) => field[self.index(c)] as u32 > r as u32 + 3,
+            None => false,
+        }
+    }
+
+    /// The exact two-pass chamfer transform for the chessboard metric (unit steps to all
+    /// eight neighbours), with positions off the map counted as no-fly.
+    fn build_clearance(&self) -> Box<[u8]> {
+        let (w, h) = (self.width as usize, self.height as usize);
+        let mut d = vec![0u8; w * h];
+        let at = |d: &[u8], x: isize, y: isize| -> u8 {
+            if x < 0 || y < 0 || x >= w as isize || y >= h as isize {
+                0
+            } else {
+                d[y as usize * w + x as usize]
+            }
+        };
+        for y in 0..h as isize {
+            for x in 0..w as isize {
+                let i = y as usize * w + x as usize;
+                if self.cells[i] >= NO_FLY {
+                    continue; // stays 0
+                }
+                let m = at(&d, x - 1, y)
+                    .min(at(&d, x - 1, y - 1))
+                    .min(at(&d, x, y - 1))
+                    .min(at(&d, x + 1, y - 1));
+                d[i] = m.saturating_add(1);
+            }
+        }
+        for y in (0..h as isize).rev() {
+            for x in (0..w as isize).rev() {
+                let i = y as usize * w + x as usize;
+                if d[i] == 0 {
+                    continue;
+                }
+                let m = at(&d, x + 1, y)
+                    .min(at(&d, x + 1, y + 1))
+                    .min(at(&d, x, y + 1))
+                    .min(at(&d, x - 1, y + 1));
+                d[i] = d[i].min(m.saturating_add(1));
+            }
+        }
+        d.into_boxed_slice()
+    }
+
     /// Number of no-fly cells.
     pub fn no_fly_count(&self) -> usize {
         self.cells.iter().filter(|&&v| v >= NO_FLY).count()
@@ -438,6 +542,63 @@ impl RiskGrid {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The field by its definition: the nearest no-fly cell or off-map position, by brute
+    /// force over every cell and the four edges.
+    fn clearance_by_definition(g: &RiskGrid) -> Vec<u8> {
+        let (w, h) = (g.width() as i64, g.height() as i64);
+        let mut out = Vec::new();
+        for y in 0..h {
+            for x in 0..w {
+                let mut d = (x + 1).min(y + 1).min(w - x).min(h - y);
+                for v in 0..h {
+                    for u in 0..w {
+                        if g.is_no_fly(Cell::new(u as u32, v as u32)) {
+                            d = d.min((u - x).abs().max((v - y).abs()));
+                        }
+                    }
+                }
+                out.push(d.min(CLEARANCE_CAP as i64) as u8);
+            }
+        }
+        out
+    }
+
+    #[test]
+    fn the_clearance_field_is_the_chessboard_distance_to_no_fly_or_off_map() {
+        let mut rng = crate::rng::SplitMix64::new(11);
+        for round in 0..60 {
+            let (w, h) = (1 + rng.below(40) as u32, 1 + rng.below(30) as u32);
+            let p = [0.0, 0.01, 0.05, 0.3][round % 4];
+            let vals: Vec<f32> = (0..w * h)
+                .map(|_| {
+                    if rng.range_f64(0.0, 1.0) < p {
+                        1.0
+                    } else {
+                        0.4
+                    }
+                })
+                .collect();
+            let mut g = RiskGrid::new(w, h, 5.0, 0.01, vals).unwrap();
+            assert_eq!(g.clearance_field(), &clearance_by_definition(&g)[..]);
+            // A write drops the field; the next call sees the new cells.
+            let c = Cell::new(rng.below(w as u64) as u32, rng.below(h as u64) as u32);
+            let before = g.clone();
+            let old = g.values()[g.index(c)];
+            g.set(c, 1.0).unwrap();
+            assert!(g.clearance_field_if_built().is_none());
+            assert_eq!(g.clearance_field(), &clearance_by_definition(&g)[..]);
+            assert_eq!(g.clearance_field()[g.index(c)], 0);
+            g.write_rect(c.x, c.y, 1, 1, &[old]).unwrap();
+            assert_eq!(g.clearance_field(), &clearance_by_definition(&g)[..]);
+            // Equality ignores whether the field was built.
+            assert_eq!(g, before);
+        }
+        // Far from everything the field saturates at the cap.
+        let big = RiskGrid::uniform(600, 600, 1.0, 0.5).unwrap();
+        assert_eq!(big.clearance_field()[300 * 600 + 300], CLEARANCE_CAP);
+        assert_eq!(big.clearance_field()[100 * 600 + 300], 101);
+    }
 
     #[test]
     fn floor_to_i64_is_floor_as_i64() {

@@ -90,8 +90,33 @@ pub fn for_each_touched_cell(
 }
 
 /// True when the segment stays inside the map and touches no no-fly cell.
+///
+/// When the grid's clearance field has been built (the smoother and the planner service
+/// build it), a segment longer than two cells whose every cell within reach is flyable is
+/// passed without walking it; the field is not built here, so a single query on a large map
+/// does not pay for it.
 pub fn segment_is_clear(grid: &RiskGrid, p: Point, q: Point) -> bool {
+    let half = half_extent(p, q);
+    // Segments within two cells are walked at once: their walk costs about the lookup.
+    if half >= grid.cell_size_m()
+        && let Some(field) = grid.clearance_field_if_built()
+        && grid.clear_within(field, p.lerp(q, 0.5), half)
+    {
+        return true;
+    }
+    walk_is_clear(grid, p, q)
+}
+
+/// [`segment_is_clear`] by walking the segment's cells.
+#[inline]
+fn walk_is_clear(grid: &RiskGrid, p: Point, q: Point) -> bool {
     for_each_touched_cell(grid, p, q, |c| !grid.is_no_fly(c))
+}
+
+/// How far, along either axis, a point of the segment `p -> q` lies from its middle at most.
+#[inline]
+fn half_extent(p: Point, q: Point) -> f64 {
+    0.5 * (q.x_m - p.x_m).abs().max((q.y_m - p.y_m).abs())
 }
 
 /// True when the segment keeps `clearance_m` metres of room from every no-fly cell (and
@@ -101,7 +126,15 @@ pub fn segment_is_clear(grid: &RiskGrid, p: Point, q: Point) -> bool {
 /// would have to fit inside a strip narrower than itself. The ends are not widened (they are
 /// waypoints, checked as such). `clearance_m <= 0` is [`segment_is_clear`].
 pub fn segment_keeps_clearance(grid: &RiskGrid, p: Point, q: Point, clearance_m: f64) -> bool {
-    if !segment_is_clear(grid, p, q) {
+    let half = half_extent(p, q);
+    if clearance_m > 0.0
+        && half >= grid.cell_size_m()
+        && let Some(field) = grid.clearance_field_if_built()
+        && grid.clear_within(field, p.lerp(q, 0.5), half + clearance_m)
+    {
+        return true;
+    }
+    if !walk_is_clear(grid, p, q) {
         return false;
     }
     let len = p.dist(q);
@@ -114,7 +147,7 @@ pub fn segment_keeps_clearance(grid: &RiskGrid, p: Point, q: Point, clearance_m:
     );
     [1.0, -1.0].iter().all(|&side| {
         let d = |a: Point| Point::new(a.x_m + side * nx, a.y_m + side * ny);
-        segment_is_clear(grid, d(p), d(q))
+        walk_is_clear(grid, d(p), d(q))
     })
 }
 
@@ -247,6 +280,59 @@ pub fn sampled_cost(grid: &RiskGrid, p: Point, q: Point, step_m: f64) -> Option<
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// With the clearance field built, `segment_is_clear` and `segment_keeps_clearance`
+    /// answer as the walks do without it, on grids from empty to dense and on segments from
+    /// a fraction of a cell to across the map (some leaving it); the field decides often.
+    #[test]
+    fn segment_checks_with_the_clearance_field_answer_as_without_it() {
+        let mut rng = crate::rng::SplitMix64::new(17);
+        let (mut by_field, mut clear, mut blocked) = (0, 0, 0);
+        for round in 0..300 {
+            let (w, h, cs) = (60u32, 45u32, 4.0);
+            let p = [0.0, 0.002, 0.01, 0.06][round % 4];
+            let vals: Vec<f32> = (0..w * h)
+                .map(|_| {
+                    if rng.range_f64(0.0, 1.0) < p {
+                        1.0
+                    } else {
+                        0.3
+                    }
+                })
+                .collect();
+            let plain = RiskGrid::new(w, h, cs, 0.01, vals).unwrap();
+            let with = plain.clone();
+            let field = with.clearance_field();
+            assert!(plain.clearance_field_if_built().is_none());
+            for _ in 0..30 {
+                let a = Point::new(rng.range_f64(-2.0, 242.0), rng.range_f64(-2.0, 182.0));
+                let len = [0.3, 3.0, 20.0, 200.0][rng.below(4) as usize];
+                let phi = rng.range_f64(-3.2, 3.2);
+                let b = Point::new(a.x_m + len * phi.cos(), a.y_m + len * phi.sin());
+                let want = segment_is_clear(&plain, a, b);
+                assert_eq!(segment_is_clear(&with, a, b), want, "{a:?} {b:?}");
+                if with.clear_within(field, a.lerp(b, 0.5), half_extent(a, b)) {
+                    by_field += 1;
+                }
+                for c in [0.5, 3.0] {
+                    assert_eq!(
+                        segment_keeps_clearance(&with, a, b, c),
+                        segment_keeps_clearance(&plain, a, b, c),
+                        "{a:?} {b:?} c {c}"
+                    );
+                }
+                if want {
+                    clear += 1;
+                } else {
+                    blocked += 1;
+                }
+            }
+        }
+        assert!(
+            by_field > 500 && clear > 1000 && blocked > 1000,
+            "{by_field} by the field, {clear} clear, {blocked} blocked"
+        );
+    }
 
     fn touched(g: &RiskGrid, p: Point, q: Point) -> Vec<Cell> {
         let mut v = vec![];

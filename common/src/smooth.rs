@@ -30,6 +30,8 @@
 
 mod geom;
 
+use std::f64::consts::FRAC_PI_2;
+
 use serde::{Deserialize, Serialize};
 
 pub use crate::dubins::Pose;
@@ -486,16 +488,17 @@ impl Trajectory {
 
     /// True when the curve touches no no-fly cell and stays on the map.
     pub fn is_clear(&self, grid: &RiskGrid) -> bool {
-        self.first_conflict(grid).is_none()
+        self.keeps_clearance(grid, 0.0)
     }
 
     /// True when the curve is clear and keeps `clearance_m` metres of room on both sides
     /// from every no-fly cell and the map's edge (exact: the curve and its two parallels at
     /// `+-clearance_m` are walked over closed cells; see [`SmoothTuning::clearance_m`]).
     pub fn keeps_clearance(&self, grid: &RiskGrid, clearance_m: f64) -> bool {
+        let field = grid.clearance_field();
         self.segments
             .iter()
-            .all(|seg| leg_check(grid, seg, clearance_m).is_ok())
+            .all(|seg| leg_is_clear(grid, field, seg, clearance_m))
     }
 
     /// True when the polyline through the curve's poses every `step_m` metres (what a UAV
@@ -522,6 +525,7 @@ impl Trajectory {
         // Compared squared: a chord a rounding longer than half a cell still stays in the
         // 3 x 3 block round its start cell.
         let short2 = 0.25 * cs * cs;
+        let field = grid.clearance_field();
         let mut block: Option<(Cell, bool)> = None;
         // A chord from `a` to `b` (the samples' order), walked unless a shortcut applies.
         let mut chord_clear = |a: Point, b: Point| {
@@ -564,7 +568,7 @@ impl Trajectory {
                     Some((fp, f)) if fp == pi => f,
                     _ => {
                         let p0 = sampler.sample((pi as f64 * piece).min(l)).point();
-                        let f = square_is_flyable(grid, p0, reach);
+                        let f = square_is_flyable(grid, field, p0, reach);
                         far = Some((pi, f));
                         f
                     }
@@ -593,6 +597,34 @@ impl Trajectory {
         }
     }
 
+    /// [`is_clear`](Self::is_clear) and [`is_clear_as_flown`](Self::is_clear_as_flown)
+    /// together, the same answer with less work for most curves: a chord between samples
+    /// spans at most one step of a curve whose turns are no tighter than its smallest
+    /// radius `r`, so it strays at most `r (1 - cos(step / 2r))` (the sagitta of an arc one
+    /// step long) from the curve. When the curve keeps that much room from every no-fly cell
+    /// ([`keeps_clearance`](Self::keeps_clearance), exact walks of its two parallels) every
+    /// chord is clear, and no sample is computed; otherwise both checks run.
+    pub fn is_clear_both(&self, grid: &RiskGrid, step_m: f64) -> bool {
+        if let Some(step) = self.sample_step(step_m) {
+            let r = self
+                .segments
+                .iter()
+                .map(|s| s.radius_m)
+                .fold(f64::INFINITY, f64::min);
+            let sag = r * (1.0 - (0.5 * step / r).min(FRAC_PI_2).cos());
+            // A margin for rounding; the parallels' walk is exact for bands narrower than a
+            // cell (see `los::segment_keeps_clearance`).
+            let band = 1.01 * sag + 1e-9 * grid.cell_size_m();
+            if band.is_finite()
+                && band < 0.5 * grid.cell_size_m()
+                && self.keeps_clearance(grid, band)
+            {
+                return true;
+            }
+        }
+        self.is_clear(grid) && self.is_clear_as_flown(grid, step_m)
+    }
+
     /// Whether the curve from `s_m` metres on touches no no-fly cell and stays on the map
     /// (checked by whole legs: the leg at `s_m` is checked from its start).
     pub fn is_clear_from(&self, grid: &RiskGrid, s_m: f64) -> bool {
@@ -602,12 +634,13 @@ impl Trajectory {
     /// [`Trajectory::is_clear_from`] that also asks for `clearance_m` metres of room
     /// ([`Trajectory::keeps_clearance`]) on the legs ahead.
     pub fn keeps_clearance_from(&self, grid: &RiskGrid, s_m: f64, clearance_m: f64) -> bool {
+        let field = grid.clearance_field();
         let mut start = 0.0;
         self.segments.iter().all(|seg| {
             let end = start + seg.length();
             let ahead = end >= s_m;
             start = end;
-            !ahead || leg_check(grid, seg, clearance_m).is_ok()
+            !ahead || leg_is_clear(grid, field, seg, clearance_m)
         })
     }
 
@@ -618,8 +651,26 @@ impl Trajectory {
 }
 
 /// Whether every cell that a point within `r` metres (per axis) of `p` can touch, and one
-/// more cell round them, is on the map and flyable.
-fn square_is_flyable(grid: &RiskGrid, p: Point, r: f64) -> bool {
+/// more cell round them, is on the map and flyable. The clearance field answers most
+/// calls: the block lies within `floor(r / cs) + 3` cells of `p`'s cell (see
+/// [`RiskGrid::clear_within`]) and holds every cell within `floor(r / cs) + 1` of it; only
+/// in between are the cells scanned.
+fn square_is_flyable(grid: &RiskGrid, field: &[u8], p: Point, r: f64) -> bool {
+    if grid.clear_within(field, p, r) {
+        return true;
+    }
+    let cs = grid.cell_size_m();
+    if let Some(c) = grid.cell_at(p)
+        && r >= 0.0
+        && (field[grid.index(c)] as f64) <= (r / cs).floor() + 1.0
+    {
+        return false;
+    }
+    square_scan(grid, p, r)
+}
+
+/// [`square_is_flyable`] by scanning the block.
+fn square_scan(grid: &RiskGrid, p: Point, r: f64) -> bool {
     let cs = grid.cell_size_m();
     let h = grid.height() as f64;
     let (u0, u1) = ((p.x_m - r) / cs, (p.x_m + r) / cs);
@@ -659,6 +710,21 @@ fn leg_deviation(path: &DubinsPath, a: Point, b: Point) -> f64 {
         .iter()
         .map(|p| geom::max_dist_to_segment(p, a, b))
         .fold(0.0, f64::max)
+}
+
+/// Whether a leg and its parallels at `+-clearance_m` touch no no-fly cell and stay on the
+/// map: [`leg_check`]'s answer without its cost, so that a piece whose every cell within
+/// reach is flyable by the clearance `field` is passed without walking it (every point of a
+/// piece lies within half its length of its middle).
+fn leg_is_clear(grid: &RiskGrid, field: &[u8], path: &DubinsPath, clearance_m: f64) -> bool {
+    geom::pieces(path).iter().all(|piece| {
+        let half = 0.5 * piece.len;
+        grid.clear_within(
+            field,
+            piece.pose_at(half).point(),
+            half + clearance_m.max(0.0),
+        ) || geom::check_piece_with_clearance(grid, piece, clearance_m).is_ok()
+    })
 }
 
 /// The exact risk integral of a leg, or where it (or one of its parallels at
@@ -1774,9 +1840,86 @@ mod tests {
     fn as_flown_every_chord(t: &Trajectory, grid: &RiskGrid, step: f64) -> bool {
         let pts: Vec<Point> = t.sample(step).iter().map(|q| q.point()).collect();
         !pts.is_empty()
-            && pts
-                .windows(2)
-                .all(|w| crate::los::segment_is_clear(grid, w[0], w[1]))
+            && pts.windows(2).all(|w| {
+                // The walk itself, not the clearance field's shortcut.
+                crate::los::for_each_touched_cell(grid, w[0], w[1], |c| !grid.is_no_fly(c))
+            })
+    }
+
+    /// Random grids with no-fly cells (from none to dense) and random legs: the field's
+    /// shortcut in `leg_is_clear` and `square_is_flyable` gives the walk's and the scan's
+    /// answers, and is taken often.
+    #[test]
+    fn the_clearance_field_shortcuts_give_the_walks_answers() {
+        let mut rng = SplitMix64::new(41);
+        let (mut shortcut, mut clear, mut blocked) = (0, 0, 0);
+        let (mut sq_true, mut sq_false) = (0, 0);
+        for round in 0..400 {
+            let (w, h, cs) = (50u32, 40u32, 5.0);
+            let p = [0.0, 0.002, 0.01, 0.05][round % 4];
+            let vals: Vec<f32> = (0..w * h)
+                .map(|_| {
+                    if rng.range_f64(0.0, 1.0) < p {
+                        1.0
+                    } else {
+                        0.3
+                    }
+                })
+                .collect();
+            let grid = RiskGrid::new(w, h, cs, 0.01, vals).unwrap();
+            let field = grid.clearance_field();
+            let pose = |rng: &mut SplitMix64| {
+                Pose::new(
+                    rng.range_f64(-5.0, 255.0),
+                    rng.range_f64(-5.0, 205.0),
+                    rng.range_f64(-3.2, 3.2),
+                )
+            };
+            // Legs across the map and short ones, which the field can pass whole.
+            let q0 = pose(&mut rng);
+            let q1 = if round % 3 == 0 {
+                pose(&mut rng)
+            } else {
+                Pose::new(
+                    q0.x_m + rng.range_f64(-25.0, 25.0),
+                    q0.y_m + rng.range_f64(-25.0, 25.0),
+                    rng.range_f64(-3.2, 3.2),
+                )
+            };
+            let Ok(leg) = DubinsPath::shortest(q0, q1, rng.range_f64(2.0, 20.0)) else {
+                continue;
+            };
+            for c in [0.0, 0.4, 2.0, 6.0] {
+                let want = leg_check(&grid, &leg, c).is_ok();
+                assert_eq!(leg_is_clear(&grid, field, &leg, c), want, "{leg:?} c {c}");
+                let taken = geom::pieces(&leg).iter().all(|pc| {
+                    let half = 0.5 * pc.len;
+                    grid.clear_within(field, pc.pose_at(half).point(), half + c)
+                });
+                shortcut += taken as usize;
+                if want {
+                    clear += 1;
+                } else {
+                    blocked += 1;
+                }
+            }
+            for _ in 0..20 {
+                let pt = Point::new(rng.range_f64(-3.0, 253.0), rng.range_f64(-3.0, 203.0));
+                let r = rng.range_f64(0.0, 30.0);
+                let want = square_scan(&grid, pt, r);
+                assert_eq!(square_is_flyable(&grid, field, pt, r), want, "{pt:?} r {r}");
+                if want {
+                    sq_true += 1;
+                } else {
+                    sq_false += 1;
+                }
+            }
+        }
+        assert!(
+            shortcut > 100 && clear > 300 && blocked > 300,
+            "{shortcut} by the field, {clear} clear, {blocked} blocked"
+        );
+        assert!(sq_true > 500 && sq_false > 500, "{sq_true} / {sq_false}");
     }
 
     #[test]
@@ -1814,6 +1957,8 @@ mod tests {
             for step in [FLIGHT_SAMPLE_STEP_M, 0.05, 2.4, 2.6, 7.0] {
                 let fast = t.is_clear_as_flown(&g, step);
                 assert_eq!(fast, as_flown_every_chord(&t, &g, step), "step {step}");
+                let both = t.is_clear(&g) && fast;
+                assert_eq!(t.is_clear_both(&g, step), both, "step {step}");
                 if fast {
                     clear += 1;
                 } else {
@@ -1823,6 +1968,97 @@ mod tests {
         }
         assert!(
             clear > 100 && blocked > 100,
+            "{clear} clear, {blocked} blocked"
+        );
+    }
+
+    /// A quarter circle of radius 20 m whose inner side passes a no-fly cell's corner at
+    /// `f` times the sagitta of one 0.5 m step, right where a chord's middle lies: the curve
+    /// is clear, the chord cuts the corner when `f < 1`, and `is_clear_both` must see it
+    /// (its band may not be narrower than the sagitta).
+    #[test]
+    fn is_clear_both_catches_a_chord_cutting_a_corner_the_curve_misses() {
+        let (r, step): (f64, f64) = (20.0, 0.5);
+        let sag = r * (1.0 - (0.5 * step / r).cos());
+        let corner = Point::new(110.0, 60.0);
+        // Chord 10 runs from 5 m to 5.5 m of the arc; its middle is at 5.25 m.
+        let alpha = 5.25 / r;
+        for (f, chords_clear) in [(0.85, false), (0.5, false), (1.5, true), (3.0, true)] {
+            let d = r - f * sag;
+            let c = Point::new(corner.x_m - d * alpha.sin(), corner.y_m + d * alpha.cos());
+            let start = Pose::new(c.x_m, c.y_m - r, 0.0);
+            let end = Pose::new(c.x_m + r, c.y_m, FRAC_PI_2);
+            let leg = DubinsPath::shortest(start, end, r).unwrap();
+            assert!((leg.length() - r * FRAC_PI_2).abs() < 1e-9, "{leg:?}");
+            let t = Trajectory {
+                length_m: leg.length(),
+                waypoints: vec![start, end],
+                segments: vec![leg],
+                max_deviation_m: 0.0,
+                deviation_step_m: 0.1,
+                cost: 0.0,
+                inserted_waypoints: 0,
+                cut_corners: 0,
+                over_cap_legs: 0,
+                min_radius_used_m: r,
+            };
+            let mut g = RiskGrid::uniform(40, 40, 5.0, 0.2).unwrap();
+            // The cell up and to the left of the corner, on the circle's inner side.
+            g.set(g.cell_at(Point::new(107.5, 62.5)).unwrap(), 1.0)
+                .unwrap();
+            assert!(t.is_clear(&g), "f {f}");
+            assert_eq!(as_flown_every_chord(&t, &g, step), chords_clear, "f {f}");
+            assert_eq!(t.is_clear_as_flown(&g, step), chords_clear, "f {f}");
+            assert_eq!(t.is_clear_both(&g, step), chords_clear, "f {f}");
+        }
+    }
+
+    /// Curves over scattered no-fly cells, many of them passing one closely: the as-flown
+    /// check (its clear pieces passed by the clearance field) answers as walking every chord
+    /// does, and `is_clear_both` (its sagitta band) as the two checks do.
+    #[test]
+    fn the_as_flown_check_over_scattered_cells_equals_walking_every_chord() {
+        let mut rng = SplitMix64::new(29);
+        let (mut clear, mut blocked, mut tried) = (0, 0, 0);
+        let tuning = SmoothTuning {
+            max_deviation_m: Some(f64::MAX),
+            ..SmoothTuning::default()
+        };
+        while tried < 400 {
+            let grid = RiskGrid::uniform(60, 60, 5.0, 0.2).unwrap();
+            let n = 3 + rng.below(5) as usize;
+            let points: Vec<Point> = (0..n)
+                .map(|_| Point::new(rng.range_f64(4.0, 296.0), rng.range_f64(4.0, 296.0)))
+                .collect();
+            let r = rng.range_f64(3.0, 25.0);
+            let Ok(t) = smooth_path_with(&grid, &points, &SmoothOptions::new(r, r), &tuning) else {
+                continue;
+            };
+            tried += 1;
+            // Single no-fly cells strewn over the map, 0.5 % to 3 % of them.
+            let mut g = grid.clone();
+            let density = rng.range_f64(0.005, 0.03);
+            for y in 0..60 {
+                for x in 0..60 {
+                    if rng.range_f64(0.0, 1.0) < density {
+                        g.set(Cell::new(x, y), 1.0).unwrap();
+                    }
+                }
+            }
+            for step in [FLIGHT_SAMPLE_STEP_M, 0.2, 1.3] {
+                let fast = t.is_clear_as_flown(&g, step);
+                assert_eq!(fast, as_flown_every_chord(&t, &g, step), "step {step}");
+                let both = t.is_clear(&g) && fast;
+                assert_eq!(t.is_clear_both(&g, step), both, "step {step}");
+                if fast {
+                    clear += 1;
+                } else {
+                    blocked += 1;
+                }
+            }
+        }
+        assert!(
+            clear > 150 && blocked > 150,
             "{clear} clear, {blocked} blocked"
         );
     }

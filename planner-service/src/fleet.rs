@@ -625,6 +625,9 @@ impl Fleet {
             n => n,
         };
         let mut next_revision = self.next_revision;
+        // Built once here for every thread's checks, before the first repair's post-
+        // optimization would run without it.
+        map.grid.clearance_field();
         // Updates applied to the fleet after the last repair (the jobs borrow it until then).
         let mut applied: Vec<(usize, u64, NewRevision)> = Vec::new();
         let jobs: Vec<Job<'_>> = self

@@ -176,7 +176,7 @@ fn flight_tuning(
 /// `None`: the UAV flies the polyline.
 fn publishable(grid: &RiskGrid, r: Result<Trajectory, SmoothError>) -> Option<Trajectory> {
     match r {
-        Ok(t) if t.is_clear(grid) && t.is_clear_as_flown(grid, FLIGHT_SAMPLE_STEP_M) => Some(t),
+        Ok(t) if t.is_clear_both(grid, FLIGHT_SAMPLE_STEP_M) => Some(t),
         Ok(t) => {
             if t.is_clear(grid) {
                 tracing::debug!(

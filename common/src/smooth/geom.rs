@@ -428,8 +428,8 @@ impl Angles {
 
 /// Whether a no-fly cell or the map's edge lies in the 3 x 3 block around `c`.
 pub(crate) fn near_no_fly(grid: &RiskGrid, c: Cell) -> bool {
-    let (x, y) = (c.x as i64, c.y as i64);
-    (-1..=1).any(|dy| (-1..=1).any(|dx| !grid.is_flyable_xy(x + dx, y + dy)))
+    // Clearance 0: `c` itself is no-fly; 1: a neighbour is, or lies off the map.
+    grid.clearance_field()[grid.index(c)] <= 1
 }
 
 /// Walks a piece for both safety and cost: its exact risk integral, or the first no-fly cell
