@@ -437,13 +437,24 @@ pub(crate) fn near_no_fly(grid: &RiskGrid, c: Cell) -> bool {
 /// where it leaves the map, as `Err((cell, point))`. The parallels are only walked when a
 /// cell the piece touches has a no-fly cell or the map's edge among its eight neighbours:
 /// otherwise every point within a cell of the piece is flyable, and the clearance is below
-/// a cell.
+/// a cell. A straight that the clearance field shows clear is not walked for safety at all.
 pub(crate) fn check_piece_with_clearance(
     grid: &RiskGrid,
     piece: &Piece,
     clearance_m: f64,
 ) -> Result<f64, (Option<Cell>, Point)> {
     let wants = clearance_m > 0.0;
+    // A straight whose reach (and its parallels') is all flyable by the clearance field
+    // touches no no-fly cell: only its integral is computed.
+    if let Shape::Line { a, b } = piece.shape
+        && grid.clear_within(
+            grid.clearance_field(),
+            a.lerp(b, 0.5),
+            0.5 * piece.len + clearance_m.max(0.0),
+        )
+    {
+        return los::exact_cost(grid, a, b).ok_or((None, a));
+    }
     let (cost, near) = check_piece_near(grid, piece, wants)?;
     if wants && (near || clearance_m >= 0.9 * grid.cell_size_m()) {
         check_clearance(grid, piece, clearance_m)?;
@@ -561,6 +572,73 @@ mod tests {
             rng.range_f64(lo, hi),
             rng.range_f64(-3.2, 3.2),
         )
+    }
+
+    /// `check_piece_with_clearance` with its straights walked, as before the clearance
+    /// field's shortcut.
+    fn check_piece_walked(
+        grid: &RiskGrid,
+        piece: &Piece,
+        clearance_m: f64,
+    ) -> Result<f64, (Option<Cell>, Point)> {
+        let wants = clearance_m > 0.0;
+        let (cost, near) = check_piece_near(grid, piece, wants)?;
+        if wants && (near || clearance_m >= 0.9 * grid.cell_size_m()) {
+            check_clearance(grid, piece, clearance_m)?;
+        }
+        Ok(cost)
+    }
+
+    /// Straights the clearance field passes get the walk's integral; the rest the walk's
+    /// answer, conflicts included.
+    #[test]
+    fn the_field_shortcut_for_straights_gives_the_walks_answer() {
+        let mut rng = crate::rng::SplitMix64::new(77);
+        let (mut by_field, mut ok, mut err) = (0, 0, 0);
+        for round in 0..3000 {
+            let (w, h, cs) = (40u32, 40u32, 5.0);
+            let p = [0.0, 0.003, 0.02, 0.05][round % 4];
+            let vals: Vec<f32> = (0..w * h)
+                .map(|_| {
+                    if rng.range_f64(0.0, 1.0) < p {
+                        1.0
+                    } else {
+                        rng.range_f64(0.05, 0.9) as f32
+                    }
+                })
+                .collect();
+            let grid = RiskGrid::new(w, h, cs, 0.01, vals).unwrap();
+            let a = random_pose(&mut rng, -2.0, 202.0);
+            let len = [1.0, 8.0, 30.0, 120.0][rng.below(4) as usize];
+            let piece = Piece {
+                start: a,
+                steer: Steer::Straight,
+                len,
+                radius: 10.0,
+                shape: Shape::Line {
+                    a: a.point(),
+                    b: advance(a, Steer::Straight, len, 10.0).point(),
+                },
+            };
+            for c in [0.0, 0.5, 4.0, 30.0] {
+                let got = check_piece_with_clearance(&grid, &piece, c);
+                assert_eq!(got, check_piece_walked(&grid, &piece, c), "{piece:?} c {c}");
+                if let Shape::Line { a, b } = piece.shape
+                    && grid.clear_within(grid.clearance_field(), a.lerp(b, 0.5), 0.5 * len + c)
+                {
+                    by_field += 1;
+                }
+                if got.is_ok() {
+                    ok += 1;
+                } else {
+                    err += 1;
+                }
+            }
+        }
+        assert!(
+            by_field > 150 && ok > 300 && err > 150,
+            "{by_field} by the field, {ok} clear, {err} not"
+        );
     }
 
     /// The clearance check against dense sampling: a piece it passes keeps the clearance at
