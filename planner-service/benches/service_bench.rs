@@ -1029,6 +1029,9 @@ async fn delta_level(
     let mut done = vec![false; n];
     let mut last = t_event;
     let mut first: Option<Instant> = None;
+    // Checked once the last one is in: on this 2-core machine the checks would take CPU
+    // from the planner while it is still repairing, and the UAVs are not on this machine.
+    let mut to_check: Vec<PlannedPath> = Vec::with_capacity(n);
     while run.updated < n {
         let (at, s) = within("repaired paths", paths.recv())
             .await
@@ -1046,12 +1049,11 @@ async fn delta_level(
         done[i] = true;
         run.updated += 1;
         *run.reasons.entry(format!("{:?}", up.reason)).or_default() += 1;
-        if !path_is_safe(grid1, &up.path) {
-            run.unsafe_paths += 1;
-        }
+        to_check.push(up.path);
         first.get_or_insert(at);
         last = last.max(at);
     }
+    run.unsafe_paths = to_check.iter().filter(|p| !path_is_safe(grid1, p)).count();
     let t_delta = delta_at
         .lock()
         .unwrap()
