@@ -186,11 +186,11 @@ pub fn repair(
 
     // Check (lines 2-7): affected segments and the M_diff cells each touches.
     let mut touched_diff: Vec<Vec<u32>> = vec![Vec::new(); pts.len() - 1];
-    if let Some(bb) = diff.bbox().filter(|_| !diff.is_empty()) {
+    if let Some(bb) = diff.increased_bbox() {
         for (i, s) in pts.windows(2).enumerate() {
-            // M_diff = 1 only inside the box of its rectangles: a segment whose cells (within
+            // M_diff = 1 only inside the box of its raised cells: a segment whose cells (within
             // a cell of its ends' cells) all lie outside it touches none, and is not walked.
-            if !may_reach_box(grid, s[0], s[1], bb) {
+            if !los::may_touch_box(grid, s[0], s[1], bb) {
                 continue;
             }
             los::for_each_touched_cell(grid, s[0], s[1], |c| {
@@ -831,25 +831,6 @@ fn search_border_land(
     take(res, report)
 }
 
-/// Whether a cell that the segment `p -> q` touches may lie in the cell box `(x0, y0, x1, y1)`
-/// (inclusive). The segment lies in the box of its ends, and a touched cell is at most one
-/// cell beyond their cells (a touch within `TOUCH_EPS` of a cell's side); two cells are
-/// allowed. Ends off the map: `true` (let the walk decide).
-fn may_reach_box(grid: &RiskGrid, p: Point, q: Point, bb: (u32, u32, u32, u32)) -> bool {
-    let (Some(a), Some(b)) = (grid.cell_at(p), grid.cell_at(q)) else {
-        return true;
-    };
-    let (x0, x1) = (
-        a.x.min(b.x).saturating_sub(2),
-        a.x.max(b.x).saturating_add(2),
-    );
-    let (y0, y1) = (
-        a.y.min(b.y).saturating_sub(2),
-        a.y.max(b.y).saturating_add(2),
-    );
-    x0 <= bb.2 && bb.0 <= x1 && y0 <= bb.3 && bb.1 <= y1
-}
-
 /// The larger side, in cells, of the bounding box of `cells`.
 fn area_extent(grid: &RiskGrid, cells: &[u32]) -> u32 {
     let w = grid.width() as usize;
@@ -919,7 +900,7 @@ mod tests {
                 touches |= c.x >= bb.0 && c.x <= bb.2 && c.y >= bb.1 && c.y <= bb.3;
                 true
             });
-            let may = may_reach_box(&grid, p, q, bb);
+            let may = los::may_touch_box(&grid, p, q, bb);
             assert!(may || !touches, "{p:?} -> {q:?} touches {bb:?}");
             inside += touches as usize;
             skipped += !may as usize;

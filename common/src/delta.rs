@@ -82,6 +82,8 @@ pub struct DiffMap {
     rects: Vec<DiffRect>,
     increased: usize,
     decreased: usize,
+    /// Bounding box of the cells whose risk went up (see [`DiffMap::increased_bbox`]).
+    inc_box: Option<(u32, u32, u32, u32)>,
 }
 
 impl DiffMap {
@@ -125,6 +127,13 @@ impl DiffMap {
         v.dedup();
         v
     }
+    /// Bounding box `(x0, y0, x1, y1)` (inclusive) of the cells whose risk went up: every
+    /// cell with `M_diff = 1` lies in it (`None` when there is none). Tighter than
+    /// [`DiffMap::bbox`] when a rectangle was written whole but changed in a corner, or
+    /// when the diff is taken between two whole maps ([`DiffMap::between`]).
+    pub fn increased_bbox(&self) -> Option<(u32, u32, u32, u32)> {
+        self.inc_box
+    }
     /// Bounding box `(x0, y0, x1, y1)` (inclusive) of the changed rectangles.
     pub fn bbox(&self) -> Option<(u32, u32, u32, u32)> {
         let mut it = self.rects.iter();
@@ -156,10 +165,15 @@ impl DiffMap {
 
     fn push_rect(&mut self, x0: u32, y0: u32, w: u32, h: u32, old: &[f32], new: &[f32]) {
         let mut inc = Vec::with_capacity(old.len());
-        for (o, n) in old.iter().zip(new) {
+        for (i, (o, n)) in old.iter().zip(new).enumerate() {
             let up = n > o;
             if up {
                 self.increased += 1;
+                let (x, y) = (x0 + i as u32 % w, y0 + i as u32 / w);
+                self.inc_box = Some(match self.inc_box {
+                    None => (x, y, x, y),
+                    Some(b) => (b.0.min(x), b.1.min(y), b.2.max(x), b.3.max(y)),
+                });
             } else if n < o {
                 self.decreased += 1;
             }
@@ -314,6 +328,52 @@ pub fn delta_between(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The box of the raised cells is that of `increased_cells`, whether the diff is taken
+    /// between whole maps or from a delta's rectangles (some of them lowering risk).
+    #[test]
+    fn increased_bbox_bounds_exactly_the_raised_cells() {
+        let mut rng = crate::rng::SplitMix64::new(8);
+        for round in 0..200 {
+            let g = RiskGrid::uniform(12, 9, 1.0, 0.5).unwrap();
+            let mut g2 = g.clone();
+            for _ in 0..rng.below(4) {
+                let c = Cell::new(rng.below(12) as u32, rng.below(9) as u32);
+                let v = if rng.below(2) == 0 { 0.9 } else { 0.2 };
+                g2.set(c, v).unwrap();
+            }
+            let diff = if round % 2 == 0 {
+                DiffMap::between(&g, &g2).unwrap()
+            } else {
+                let (x0, y0) = (rng.below(6) as u32, rng.below(4) as u32);
+                let (w, h) = (1 + rng.below(6) as u32, 1 + rng.below(5) as u32);
+                let mut m = VersionedMap::new(g.clone(), 1, 1);
+                let d = MapDelta {
+                    epoch: 1,
+                    base_version: 1,
+                    version: 2,
+                    patches: vec![Patch {
+                        x0,
+                        y0,
+                        width: w,
+                        height: h,
+                        values: g2.read_rect(x0, y0, w, h),
+                    }],
+                };
+                m.apply(&d).unwrap()
+            };
+            let cells = diff.increased_cells();
+            let want = cells
+                .iter()
+                .fold(None, |b: Option<(u32, u32, u32, u32)>, c| {
+                    Some(match b {
+                        None => (c.x, c.y, c.x, c.y),
+                        Some(b) => (b.0.min(c.x), b.1.min(c.y), b.2.max(c.x), b.3.max(c.y)),
+                    })
+                });
+            assert_eq!(diff.increased_bbox(), want, "{cells:?}");
+        }
+    }
 
     #[test]
     fn apply_builds_m_diff_and_rejects_gaps() {

@@ -151,6 +151,26 @@ pub fn segment_keeps_clearance(grid: &RiskGrid, p: Point, q: Point, clearance_m:
     })
 }
 
+/// Whether a cell that the segment `p -> q` touches may lie in the cell box `(x0, y0, x1, y1)`
+/// (inclusive). The segment lies in the box of its ends, and a touched cell is at most one
+/// cell beyond their cells (a touch within `TOUCH_EPS` of a cell's side); two cells are
+/// allowed. Ends off the map: `true` (let the walk decide). Lets a check for changed cells
+/// skip the segments of a path far from a map change.
+pub fn may_touch_box(grid: &RiskGrid, p: Point, q: Point, bb: (u32, u32, u32, u32)) -> bool {
+    let (Some(a), Some(b)) = (grid.cell_at(p), grid.cell_at(q)) else {
+        return true;
+    };
+    let (x0, x1) = (
+        a.x.min(b.x).saturating_sub(2),
+        a.x.max(b.x).saturating_add(2),
+    );
+    let (y0, y1) = (
+        a.y.min(b.y).saturating_sub(2),
+        a.y.max(b.y).saturating_add(2),
+    );
+    x0 <= bb.2 && bb.0 <= x1 && y0 <= bb.3 && bb.1 <= y1
+}
+
 /// The cells a polyline touches, in order, without consecutive repeats.
 pub fn polyline_cells(grid: &RiskGrid, points: &[Point]) -> Vec<Cell> {
     let mut out: Vec<Cell> = Vec::new();

@@ -400,6 +400,43 @@ impl Trajectory {
         out
     }
 
+    /// Whether `hit(i, pose)` holds for a sample of [`sample`](Self::sample)`(step_m)`,
+    /// with `i` its index there, visited in order up to the first hit. The samples of a leg
+    /// for which `leg_may_hit` is false are not computed: a check for one area of the map
+    /// (a change) can skip the legs that cannot reach it. The last sample, the end pose, is
+    /// always visited.
+    pub fn any_sample(
+        &self,
+        step_m: f64,
+        mut leg_may_hit: impl FnMut(&Segment) -> bool,
+        mut hit: impl FnMut(usize, Pose) -> bool,
+    ) -> bool {
+        let Some(step) = self.sample_step(step_m) else {
+            return hit(0, self.start_pose());
+        };
+        let len = self.length_m;
+        let mut seg_start = 0.0;
+        let mut k = 0usize;
+        for seg in &self.segments {
+            let l = seg.length();
+            let sampler = leg_may_hit(seg).then(|| crate::dubins::Sampler::new(seg));
+            loop {
+                let s = k as f64 * step;
+                if s >= len || s > seg_start + l {
+                    break;
+                }
+                if let Some(sm) = &sampler
+                    && hit(k, sm.sample(s - seg_start))
+                {
+                    return true;
+                }
+                k += 1;
+            }
+            seg_start += l;
+        }
+        hit(k, self.end_pose())
+    }
+
     /// The step [`sample`](Self::sample) takes for `step_m` (at least 1e-7 of the length;
     /// the whole length for a step that is not a positive number), or `None` for a curve of
     /// no length (one sample, no chord). Shared with [`is_clear_as_flown`](Self::is_clear_as_flown),
@@ -634,13 +671,25 @@ impl Trajectory {
     /// [`Trajectory::is_clear_from`] that also asks for `clearance_m` metres of room
     /// ([`Trajectory::keeps_clearance`]) on the legs ahead.
     pub fn keeps_clearance_from(&self, grid: &RiskGrid, s_m: f64, clearance_m: f64) -> bool {
+        self.keeps_clearance_from_where(grid, s_m, clearance_m, |_| true)
+    }
+
+    /// [`Trajectory::keeps_clearance_from`] on the legs ahead for which `check` is true
+    /// only: a check after a map change need not look at legs that cannot come near it.
+    pub fn keeps_clearance_from_where(
+        &self,
+        grid: &RiskGrid,
+        s_m: f64,
+        clearance_m: f64,
+        mut check: impl FnMut(&Segment) -> bool,
+    ) -> bool {
         let field = grid.clearance_field();
         let mut start = 0.0;
         self.segments.iter().all(|seg| {
             let end = start + seg.length();
             let ahead = end >= s_m;
             start = end;
-            !ahead || leg_is_clear(grid, field, seg, clearance_m)
+            !ahead || !check(seg) || leg_is_clear(grid, field, seg, clearance_m)
         })
     }
 

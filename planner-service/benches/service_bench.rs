@@ -75,6 +75,10 @@ const CELL_M: f64 = 5.0;
 const CORRIDOR_Y: (f64, f64) = (300.0, 340.0);
 const ZONE: [f64; 4] = [840.0, 270.0, 880.0, 370.0];
 
+/// A zone of the same size south of the corridor: the touch test of a UAV that a change
+/// does not reach (most of a fleet, for most changes).
+const FAR_ZONE: [f64; 4] = [840.0, 20.0, 880.0, 120.0];
+
 // ---------------------------------------------------------------------------------------
 // Options.
 // ---------------------------------------------------------------------------------------
@@ -1144,6 +1148,9 @@ fn offline_fleet(
 #[derive(Debug, Default)]
 struct Breakdown {
     touch_us: f64,
+    /// The touch test against a change at `FAR_ZONE`, and how many of the paths it reached.
+    touch_far_us: f64,
+    touch_far_hits: usize,
     repair_fresh_us: f64,
     repair_reused_us: f64,
     smooth_us: f64,
@@ -1159,13 +1166,16 @@ struct Breakdown {
 
 fn breakdown(
     cfg: &PlannerConfig,
-    map1: &VersionedMap,
+    maps: (&VersionedMap, &VersionedMap),
     diff: &DiffMap,
     missions: &[Mission],
-) -> Breakdown {
+) -> anyhow::Result<Breakdown> {
+    let (map0, map1) = maps;
     let grid = &map1.grid;
     let n = missions.len() as f64;
     let mut b = Breakdown::default();
+    let far = with_zone(&map0.grid, FAR_ZONE)?;
+    let far_diff = DiffMap::between(&map0.grid, &far)?;
     let mut reused = RepairContext::new();
     // As the planner's fleet repairs: shortcuts keep the flight clearance of the curve.
     let ropts = RepairOptions {
@@ -1180,6 +1190,10 @@ fn breakdown(
         let t = Instant::now();
         std::hint::black_box(touched(grid, diff, p));
         b.touch_us += t.elapsed().as_secs_f64() * 1e6 / n;
+        let t = Instant::now();
+        let hit = std::hint::black_box(touched(&far, &far_diff, p));
+        b.touch_far_us += t.elapsed().as_secs_f64() * 1e6 / n;
+        b.touch_far_hits += hit as usize;
         let pred = planning::predict(p, p.start, 0.0);
         let rest = CurrentPath::new(planning::remaining_points(p, &pred));
         let budget = Budget::unlimited();
@@ -1245,7 +1259,7 @@ fn breakdown(
             }
         }
     }
-    b
+    Ok(b)
 }
 
 /// The missions of the delta runs, shared with the child processes through a file.
@@ -1447,15 +1461,18 @@ async fn part_delta(
         rows.push(row);
     }
     let sample = &missions[..missions.len().min(200)];
-    let b = breakdown(&pcfg, &map1, &diff, sample);
+    let b = breakdown(&pcfg, (&map0, &map1), &diff, sample)?;
     println!(
-        "\none repair, mean over {} of these UAVs (offline): touch test {:.1} us, Borderland \
+        "\none repair, mean over {} of these UAVs (offline): touch test {:.1} us (against a \
+         change south of the corridor that reaches {} of them: {:.1} us), Borderland \
          with a fresh context {:.1} us, with a reused context {:.1} us, Dubins smoothing {:.1} \
          us (of the whole path) or {:.1} us (keeping the old curve outside the repaired \
          stretch: {} of {} legs kept as they were); RepairContext::memory_bytes after one \
          repair = {} KiB; a held path is {:.1} KiB as JSON",
         sample.len(),
         b.touch_us,
+        b.touch_far_hits,
+        b.touch_far_us,
         b.repair_fresh_us,
         b.repair_reused_us,
         b.smooth_us,
@@ -1467,6 +1484,7 @@ async fn part_delta(
     );
     rows.push(json!({
         "part": "repair_breakdown", "uavs": sample.len(), "touch_us": b.touch_us,
+        "touch_far_us": b.touch_far_us, "touch_far_hits": b.touch_far_hits,
         "borderland_fresh_ctx_us": b.repair_fresh_us,
         "borderland_reused_ctx_us": b.repair_reused_us, "smooth_us": b.smooth_us,
         "resmooth_us": b.resmooth_us, "resmooth_kept_legs": b.kept_legs,

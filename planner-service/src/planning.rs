@@ -459,8 +459,8 @@ pub fn held_curve_keeps_room(grid: &RiskGrid, t: &Trajectory, from_s_m: f64) -> 
 
 /// True when the remaining path (its polyline and, when present, its Dubins curve sampled at
 /// a quarter cell) touches a cell whose risk went up (`M_diff = 1`), or when the curve ahead
-/// comes within half the flight clearance of a no-fly cell of `grid` anywhere (checked
-/// exactly: a curve can clip the corner of a new no-fly cell between two samples).
+/// comes within half the flight clearance of a no-fly cell of `grid` near the raised cells
+/// (checked exactly: a curve can clip the corner of a new no-fly cell between two samples).
 pub fn touches_diff(
     grid: &RiskGrid,
     diff: &DiffMap,
@@ -468,33 +468,75 @@ pub fn touches_diff(
     trajectory: Option<&Trajectory>,
     from_s_m: f64,
 ) -> bool {
-    if diff.is_empty() {
+    let Some(bb) = diff.increased_bbox() else {
         return false;
-    }
-    if common::los::polyline_cells(grid, remaining)
-        .into_iter()
-        .any(|c| diff.contains(c))
+    };
+    let in_diff = |c: Cell| diff.contains(c);
+    // Only the segments and legs that can reach the box of the change are walked (most of a
+    // fleet's paths are far from any one change).
+    if let [p] = remaining
+        && grid.cell_at(*p).is_some_and(in_diff)
     {
         return true;
     }
-    if let Some(t) = trajectory {
-        let step = grid.cell_size_m() * 0.25;
-        // `sample` returns poses every `step` metres from the start (the end pose last)
-        for (i, pose) in t.sample(step).into_iter().enumerate() {
-            if (i as f64 + 1.0) * step < from_s_m {
-                continue; // already flown
-            }
-            if let Some(c) = grid.cell_at(Point::new(pose.x_m, pose.y_m))
-                && diff.contains(c)
-            {
+    for w in remaining.windows(2) {
+        if common::los::may_touch_box(grid, w[0], w[1], bb) {
+            let mut hit = false;
+            common::los::for_each_touched_cell(grid, w[0], w[1], |c| {
+                hit = in_diff(c);
+                !hit
+            });
+            if hit {
                 return true;
             }
         }
-        if diff.increased_count() > 0 && !held_curve_keeps_room(grid, t, from_s_m) {
+    }
+    if let Some(t) = trajectory {
+        let step = grid.cell_size_m() * 0.25;
+        // The samples every `step` metres from the start (the end pose last) not yet flown.
+        if t.any_sample(
+            step,
+            |leg| leg_may_reach_box(grid, leg, 0.0, bb),
+            |i, pose| {
+                (i as f64 + 1.0) * step >= from_s_m
+                    && grid.cell_at(pose.point()).is_some_and(in_diff)
+            },
+        ) {
+            return true;
+        }
+        // The room a held curve keeps, on the legs that can come near a raised cell: the
+        // other cells are as they were when the curve was last checked (when it was
+        // published, or at an earlier change), and only a raised cell can be a new no-fly
+        // cell.
+        let room = 0.5 * flight_clearance_m(grid);
+        if !t.keeps_clearance_from_where(grid, from_s_m, room, |leg| {
+            leg_may_reach_box(grid, leg, room, bb)
+        }) {
             return true;
         }
     }
     false
+}
+
+/// Whether a point within `margin_m` of the leg may lie in a cell of the box `bb`
+/// (`(x0, y0, x1, y1)`, inclusive). Every point of a leg lies within its length of its start
+/// along either axis: its cells within that many cells of its start's cell, and one more
+/// for rounding.
+fn leg_may_reach_box(
+    grid: &RiskGrid,
+    leg: &common::smooth::Segment,
+    margin_m: f64,
+    bb: (u32, u32, u32, u32),
+) -> bool {
+    let Some(c) = grid.cell_at(leg.start.point()) else {
+        return true;
+    };
+    let reach = (leg.length() + margin_m.max(0.0)) / grid.cell_size_m();
+    let r = reach.min(f64::from(u32::MAX) / 4.0) as u32 + 2;
+    c.x.saturating_sub(r) <= bb.2
+        && bb.0 <= c.x.saturating_add(r)
+        && c.y.saturating_sub(r) <= bb.3
+        && bb.1 <= c.y.saturating_add(r)
 }
 
 /// True when `new` (a later map) has a higher risk than `old` on some cell the path
@@ -779,6 +821,152 @@ mod tests {
             n_near > 0 && n_far > 0,
             "{n_near} near, {n_far} far cells: no case"
         );
+    }
+
+    /// The touch test as first written: every cell of the polyline and every quarter-cell
+    /// sample of the curve, with no box prefilter.
+    fn touches_diff_walking_everything(
+        grid: &RiskGrid,
+        diff: &DiffMap,
+        remaining: &[Point],
+        trajectory: Option<&Trajectory>,
+        from_s_m: f64,
+    ) -> bool {
+        if diff.is_empty() {
+            return false;
+        }
+        if common::los::polyline_cells(grid, remaining)
+            .into_iter()
+            .any(|c| diff.contains(c))
+        {
+            return true;
+        }
+        if let Some(t) = trajectory {
+            let step = grid.cell_size_m() * 0.25;
+            for (i, pose) in t.sample(step).into_iter().enumerate() {
+                if (i as f64 + 1.0) * step < from_s_m {
+                    continue;
+                }
+                if grid.cell_at(pose.point()).is_some_and(|c| diff.contains(c)) {
+                    return true;
+                }
+            }
+            if diff.increased_count() > 0 && !held_curve_keeps_room(grid, t, from_s_m) {
+                return true;
+            }
+        }
+        false
+    }
+
+    /// Random raised rectangles, near the path, on it and far from it, and random flown
+    /// distances: the touch test with its box prefilters answers as walking everything.
+    #[test]
+    fn the_touch_test_with_box_prefilters_answers_as_walking_everything() {
+        let (m, p) = curve_over_the_wall();
+        let t = p.trajectory.as_ref().expect("a smoothed path");
+        let mut rng = common::rng::SplitMix64::new(19);
+        let (mut yes, mut no) = (0, 0);
+        for round in 0..400 {
+            let mut g2 = m.grid.clone();
+            let (w, h) = (1 + rng.below(4) as u32, 1 + rng.below(4) as u32);
+            let (x0, y0) = (
+                rng.below(20 - w as u64) as u32,
+                rng.below(20 - h as u64) as u32,
+            );
+            let v = if round % 2 == 0 { 1.0 } else { 0.9 };
+            for y in y0..y0 + h {
+                for x in x0..x0 + w {
+                    if !m.grid.is_no_fly(Cell::new(x, y)) {
+                        g2.set(Cell::new(x, y), v).unwrap();
+                    }
+                }
+            }
+            let diff = DiffMap::between(&m.grid, &g2).unwrap();
+            let from = rng.range_f64(0.0, t.length_m);
+            let k = rng.below(p.waypoints.len() as u64) as usize;
+            let rest = &p.waypoints[k..];
+            for (pts, traj) in [(rest, Some(t)), (rest, None), (&p.waypoints[..], Some(t))] {
+                let want = touches_diff_walking_everything(&g2, &diff, pts, traj, from);
+                assert_eq!(
+                    touches_diff(&g2, &diff, pts, traj, from),
+                    want,
+                    "rect ({x0}, {y0}) {w} x {h}, from {from}"
+                );
+                if want {
+                    yes += 1;
+                } else {
+                    no += 1;
+                }
+            }
+        }
+        assert!(yes > 200 && no > 200, "{yes} touched, {no} not");
+        // Cells that only the curve's samples reach (not the polyline), raised below no-fly
+        // so that only the samples can see them.
+        let line = common::los::polyline_cells(&m.grid, &p.waypoints);
+        let mut only_curve: Vec<Cell> = t
+            .sample(m.grid.cell_size_m() * 0.25)
+            .iter()
+            .filter_map(|q| m.grid.cell_at(q.point()))
+            .filter(|c| !line.contains(c))
+            .collect();
+        only_curve.dedup();
+        assert!(only_curve.len() >= 3, "{only_curve:?}");
+        for c in only_curve {
+            let mut g2 = m.grid.clone();
+            g2.set(c, 0.9).unwrap();
+            let diff = DiffMap::between(&m.grid, &g2).unwrap();
+            assert!(touches_diff_walking_everything(
+                &g2,
+                &diff,
+                &p.waypoints,
+                Some(t),
+                0.0
+            ));
+            assert!(
+                touches_diff(&g2, &diff, &p.waypoints, Some(t), 0.0),
+                "{c:?}"
+            );
+        }
+    }
+
+    /// A curve that already passed too close to a no-fly cell (published so, or from an
+    /// older map) is not touched by a change far from it: only raised cells can be new
+    /// no-fly cells, and they are far. The test that walked the whole curve said "touched"
+    /// at every change anywhere.
+    #[test]
+    fn a_change_far_from_the_curve_does_not_touch_it() {
+        let (m, p) = curve_over_the_wall();
+        let t = p.trajectory.as_ref().expect("a smoothed path");
+        let c = flight_clearance_m(&m.grid);
+        let pts: Vec<Point> = t.sample(0.01).iter().map(|q| q.point()).collect();
+        let line = common::los::polyline_cells(&m.grid, &p.waypoints);
+        let close = (0..m.grid.width())
+            .flat_map(|x| (0..m.grid.height()).map(move |y| Cell::new(x, y)))
+            .filter(|&cell| !m.grid.is_no_fly(cell) && !line.contains(&cell))
+            .find(|&cell| {
+                let d = pts
+                    .iter()
+                    .map(|&q| m.grid.dist_to_cell(cell, q))
+                    .fold(f64::INFINITY, f64::min);
+                d > 0.05 && d < 0.5 * c - 0.05
+            })
+            .expect("a cell within half the clearance of the curve");
+        let mut before = m.grid.clone();
+        before.set(close, 1.0).unwrap();
+        let mut after = before.clone();
+        // The south-west corner cell, far from the path along the north edge.
+        let far = Cell::new(0, 19);
+        after.set(far, 0.9).unwrap();
+        let diff = DiffMap::between(&before, &after).unwrap();
+        assert!(touches_diff_walking_everything(&after, &diff, &p.waypoints, Some(t), 0.0));
+        assert!(!touches_diff(&after, &diff, &p.waypoints, Some(t), 0.0));
+        // Raised next to the curve instead, it touches.
+        let mut near = before.clone();
+        near.set(close, 0.5).unwrap();
+        let mut near2 = near.clone();
+        near2.set(close, 1.0).unwrap();
+        let diff = DiffMap::between(&near, &near2).unwrap();
+        assert!(touches_diff(&near2, &diff, &p.waypoints, Some(t), 0.0));
     }
 
     #[test]
