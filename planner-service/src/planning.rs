@@ -958,7 +958,13 @@ mod tests {
         let far = Cell::new(0, 19);
         after.set(far, 0.9).unwrap();
         let diff = DiffMap::between(&before, &after).unwrap();
-        assert!(touches_diff_walking_everything(&after, &diff, &p.waypoints, Some(t), 0.0));
+        assert!(touches_diff_walking_everything(
+            &after,
+            &diff,
+            &p.waypoints,
+            Some(t),
+            0.0
+        ));
         assert!(!touches_diff(&after, &diff, &p.waypoints, Some(t), 0.0));
         // Raised next to the curve instead, it touches.
         let mut near = before.clone();
