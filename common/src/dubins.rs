@@ -65,14 +65,32 @@ impl Pose {
     }
 }
 
+/// `a.rem_euclid(TAU)`, bit for bit, without the library's `fmod` (a software routine on
+/// this target, and the solver's angles are nearly always within a turn or two of the
+/// range): for `a` in `(-2 pi, 2 pi)` the remainder is `a`, `a + 2 pi` or `a - 2 pi`, the
+/// last two exact by Sterbenz's lemma, as `fmod`'s is. Other values (and `-2 pi` itself,
+/// whose remainder is `-0.0`) go to `rem_euclid`.
+#[inline]
+pub fn rem_tau(a: f64) -> f64 {
+    if (0.0..TAU).contains(&a) {
+        a
+    } else if a > -TAU && a < 0.0 {
+        a + TAU
+    } else if (TAU..2.0 * TAU).contains(&a) {
+        a - TAU
+    } else {
+        a.rem_euclid(TAU)
+    }
+}
+
 /// Wraps an angle to `[-pi, pi)`.
 pub fn wrap_pi(a: f64) -> f64 {
-    (a + PI).rem_euclid(TAU) - PI
+    rem_tau(a + PI) - PI
 }
 
 /// Wraps an angle to `[0, 2*pi)`, snapping rounding-made full turns to zero.
 fn arc(a: f64) -> f64 {
-    let r = a.rem_euclid(TAU);
+    let r = rem_tau(a);
     if r >= TAU - ANGLE_SNAP { 0.0 } else { r }
 }
 
@@ -528,6 +546,47 @@ pub fn shortest(q0: Pose, q1: Pose, rho: f64) -> Result<DubinsPath, DubinsError>
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// `rem_tau` is `rem_euclid(TAU)` to the bit, at the range's ends, their neighbours,
+    /// signed zeros, far values, infinities and NaN, and on random angles.
+    #[test]
+    fn rem_tau_is_rem_euclid_bit_for_bit() {
+        let same = |a: f64| {
+            let (x, y) = (rem_tau(a), a.rem_euclid(TAU));
+            assert!(
+                x.to_bits() == y.to_bits() || (x.is_nan() && y.is_nan()),
+                "{a:e}: {x:e} / {y:e}"
+            );
+        };
+        for b in [0.0, TAU, -TAU, 2.0 * TAU, -2.0 * TAU, PI, -PI, 3.0 * TAU] {
+            let mut v = b;
+            for _ in 0..4 {
+                v = f64::next_down(v);
+            }
+            for _ in 0..9 {
+                same(v);
+                same(-v);
+                v = f64::next_up(v);
+            }
+        }
+        for a in [
+            -0.0,
+            1e-300,
+            -1e-300,
+            1e300,
+            -1e300,
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+            f64::NAN,
+        ] {
+            same(a);
+        }
+        let mut rng = crate::rng::SplitMix64::new(12);
+        for _ in 0..200_000 {
+            let scale = [1e-9, 1.0, 7.0, 13.0, 40.0, 1e6][rng.below(6) as usize];
+            same(rng.range_f64(-scale, scale));
+        }
+    }
 
     fn close(a: Pose, b: Pose, tol: f64) -> bool {
         (a.x_m - b.x_m).abs() <= tol

@@ -307,9 +307,9 @@ pub(crate) fn closest_local(piece: &Piece, p: Point, lo: f64, hi: f64) -> f64 {
             let phi = dy.atan2(dx);
             // Angle travelled from the start to reach the point's direction, in [0, 2pi).
             let delta = if sweep >= 0.0 {
-                (phi - a0).rem_euclid(TAU)
+                crate::dubins::rem_tau(phi - a0)
             } else {
-                (a0 - phi).rem_euclid(TAU)
+                crate::dubins::rem_tau(a0 - phi)
             };
             let (d_lo, d_hi) = (lo / r, hi / r);
             if (d_lo..=d_hi).contains(&delta) {
@@ -317,7 +317,7 @@ pub(crate) fn closest_local(piece: &Piece, p: Point, lo: f64, hi: f64) -> f64 {
             }
             // Outside the range: the nearer end in angle is the nearer end in distance.
             let ang = |x: f64| {
-                let d = (delta - x).rem_euclid(TAU);
+                let d = crate::dubins::rem_tau(delta - x);
                 d.min(TAU - d)
             };
             if ang(d_lo) <= ang(d_hi) { lo } else { hi }
