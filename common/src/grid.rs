@@ -539,6 +539,27 @@ impl RiskGrid {
     }
 }
 
+/// Tests: a `w x h` grid of `cs`-metre cells where each cell is no-fly with probability
+/// `p_no_fly` and otherwise takes `flyable(rng)` (drawn after the no-fly draw, cell by cell).
+#[cfg(test)]
+pub(crate) fn scattered_no_fly_grid(
+    rng: &mut crate::rng::SplitMix64,
+    (w, h, cs): (u32, u32, f64),
+    p_no_fly: f64,
+    mut flyable: impl FnMut(&mut crate::rng::SplitMix64) -> f32,
+) -> RiskGrid {
+    let vals: Vec<f32> = (0..w * h)
+        .map(|_| {
+            if rng.range_f64(0.0, 1.0) < p_no_fly {
+                1.0
+            } else {
+                flyable(rng)
+            }
+        })
+        .collect();
+    RiskGrid::new(w, h, cs, 0.01, vals).expect("a valid test grid")
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -570,16 +591,7 @@ mod tests {
         for round in 0..60 {
             let (w, h) = (1 + rng.below(40) as u32, 1 + rng.below(30) as u32);
             let p = [0.0, 0.01, 0.05, 0.3][round % 4];
-            let vals: Vec<f32> = (0..w * h)
-                .map(|_| {
-                    if rng.range_f64(0.0, 1.0) < p {
-                        1.0
-                    } else {
-                        0.4
-                    }
-                })
-                .collect();
-            let mut g = RiskGrid::new(w, h, 5.0, 0.01, vals).unwrap();
+            let mut g = scattered_no_fly_grid(&mut rng, (w, h, 5.0), p, |_| 0.4);
             assert_eq!(g.clearance_field(), &clearance_by_definition(&g)[..]);
             // A write drops the field; the next call sees the new cells.
             let c = Cell::new(rng.below(w as u64) as u32, rng.below(h as u64) as u32);

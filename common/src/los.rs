@@ -311,16 +311,7 @@ mod tests {
         for round in 0..300 {
             let (w, h, cs) = (60u32, 45u32, 4.0);
             let p = [0.0, 0.002, 0.01, 0.06][round % 4];
-            let vals: Vec<f32> = (0..w * h)
-                .map(|_| {
-                    if rng.range_f64(0.0, 1.0) < p {
-                        1.0
-                    } else {
-                        0.3
-                    }
-                })
-                .collect();
-            let plain = RiskGrid::new(w, h, cs, 0.01, vals).unwrap();
+            let plain = crate::grid::scattered_no_fly_grid(&mut rng, (w, h, cs), p, |_| 0.3);
             let with = plain.clone();
             let field = with.clearance_field();
             assert!(plain.clearance_field_if_built().is_none());

@@ -376,27 +376,18 @@ impl Trajectory {
     /// Poses every `step_m` metres from the start, with the end pose last. A step that is not
     /// positive (or would give more than ten million samples) is widened.
     pub fn sample(&self, step_m: f64) -> Vec<Pose> {
-        let Some(step) = self.sample_step(step_m) else {
-            return vec![self.start_pose()];
-        };
-        let len = self.length_m;
-        let mut out = Vec::with_capacity((len / step) as usize + 2);
-        let mut seg_start = 0.0;
-        let mut k = 0usize;
-        for seg in &self.segments {
-            let l = seg.length();
-            let sampler = crate::dubins::Sampler::new(seg);
-            loop {
-                let s = k as f64 * step;
-                if s >= len || s > seg_start + l {
-                    break;
-                }
-                out.push(sampler.sample(s - seg_start));
-                k += 1;
-            }
-            seg_start += l;
-        }
-        out.push(self.end_pose());
+        let n = self
+            .sample_step(step_m)
+            .map_or(1, |step| (self.length_m / step) as usize + 2);
+        let mut out = Vec::with_capacity(n);
+        self.any_sample(
+            step_m,
+            |_| true,
+            |_, p| {
+                out.push(p);
+                false
+            },
+        );
         out
     }
 
@@ -1895,6 +1886,16 @@ mod tests {
             })
     }
 
+    /// Asserts that `is_clear_as_flown` answers as walking every chord and `is_clear_both`
+    /// as the two checks together; returns the as-flown answer.
+    fn as_flown_checks_agree(t: &Trajectory, g: &RiskGrid, step: f64) -> bool {
+        let fast = t.is_clear_as_flown(g, step);
+        assert_eq!(fast, as_flown_every_chord(t, g, step), "step {step}");
+        let both = t.is_clear(g) && fast;
+        assert_eq!(t.is_clear_both(g, step), both, "step {step}");
+        fast
+    }
+
     /// Random grids with no-fly cells (from none to dense) and random legs: the field's
     /// shortcut in `leg_is_clear` and `square_is_flyable` gives the walk's and the scan's
     /// answers, and is taken often.
@@ -1906,16 +1907,7 @@ mod tests {
         for round in 0..400 {
             let (w, h, cs) = (50u32, 40u32, 5.0);
             let p = [0.0, 0.002, 0.01, 0.05][round % 4];
-            let vals: Vec<f32> = (0..w * h)
-                .map(|_| {
-                    if rng.range_f64(0.0, 1.0) < p {
-                        1.0
-                    } else {
-                        0.3
-                    }
-                })
-                .collect();
-            let grid = RiskGrid::new(w, h, cs, 0.01, vals).unwrap();
+            let grid = crate::grid::scattered_no_fly_grid(&mut rng, (w, h, cs), p, |_| 0.3);
             let field = grid.clearance_field();
             let pose = |rng: &mut SplitMix64| {
                 Pose::new(
@@ -2004,11 +1996,7 @@ mod tests {
                 }
             }
             for step in [FLIGHT_SAMPLE_STEP_M, 0.05, 2.4, 2.6, 7.0] {
-                let fast = t.is_clear_as_flown(&g, step);
-                assert_eq!(fast, as_flown_every_chord(&t, &g, step), "step {step}");
-                let both = t.is_clear(&g) && fast;
-                assert_eq!(t.is_clear_both(&g, step), both, "step {step}");
-                if fast {
+                if as_flown_checks_agree(&t, &g, step) {
                     clear += 1;
                 } else {
                     blocked += 1;
@@ -2095,11 +2083,7 @@ mod tests {
                 }
             }
             for step in [FLIGHT_SAMPLE_STEP_M, 0.2, 1.3] {
-                let fast = t.is_clear_as_flown(&g, step);
-                assert_eq!(fast, as_flown_every_chord(&t, &g, step), "step {step}");
-                let both = t.is_clear(&g) && fast;
-                assert_eq!(t.is_clear_both(&g, step), both, "step {step}");
-                if fast {
+                if as_flown_checks_agree(&t, &g, step) {
                     clear += 1;
                 } else {
                     blocked += 1;

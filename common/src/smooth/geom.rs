@@ -598,16 +598,9 @@ mod tests {
         for round in 0..3000 {
             let (w, h, cs) = (40u32, 40u32, 5.0);
             let p = [0.0, 0.003, 0.02, 0.05][round % 4];
-            let vals: Vec<f32> = (0..w * h)
-                .map(|_| {
-                    if rng.range_f64(0.0, 1.0) < p {
-                        1.0
-                    } else {
-                        rng.range_f64(0.05, 0.9) as f32
-                    }
-                })
-                .collect();
-            let grid = RiskGrid::new(w, h, cs, 0.01, vals).unwrap();
+            let grid = crate::grid::scattered_no_fly_grid(&mut rng, (w, h, cs), p, |r| {
+                r.range_f64(0.05, 0.9) as f32
+            });
             let a = random_pose(&mut rng, -2.0, 202.0);
             let len = [1.0, 8.0, 30.0, 120.0][rng.below(4) as usize];
             let piece = Piece {
