@@ -38,12 +38,14 @@
 //! in proportion to the map.
 
 use std::collections::HashMap;
+use std::sync::Arc;
 
 use serde::{Deserialize, Serialize};
 
 use crate::delta::DiffMap;
 use crate::grid::{Cell, Point, RiskGrid};
 use crate::los;
+use crate::memo::{RegionKey, RepairMemo, SearchAnswer};
 use crate::path::GridPath;
 use crate::path::{Polyline, polyline_metrics};
 use crate::postopt::{post_optimize_with_clearance, simplify_collinear};
@@ -51,7 +53,7 @@ use crate::repair::{
     Branch, CurrentPath, FullResult, Outcome, RepairError, RepairOptions, RepairReport, Repaired,
     StretchReport, finish_full, full_replan, map_plan_error, path_is_clear, prepare,
 };
-use crate::search::{Budget, FnRegion, PlanError, Searcher, Window};
+use crate::search::{Budget, FnRegion, PlanError, Region, Searcher, Window};
 
 /// Tuning of Borderland.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -92,6 +94,9 @@ pub struct BorderlandWorkspace {
     /// `region[i] == region_gen` when cell `i` may be used by the current local search.
     region: Vec<u32>,
     region_gen: u32,
+    /// Answers shared with the other repairs of the current map change, when the caller
+    /// handed them over ([`Self::share`]).
+    shared: Option<Arc<RepairMemo>>,
 }
 
 impl BorderlandWorkspace {
@@ -100,6 +105,15 @@ impl BorderlandWorkspace {
     }
     pub fn memory_bytes(&self) -> usize {
         self.searcher.memory_bytes() + self.area.capacity() * 4 + self.region.capacity() * 4
+    }
+    /// Hands this workspace the memo of the map change about to be repaired (`None` after
+    /// it). Repairs on a grid the memo was not made for ignore it.
+    pub fn share(&mut self, memo: Option<Arc<RepairMemo>>) {
+        self.shared = memo;
+    }
+    /// The memo handed over by [`Self::share`], for the rest of the repair (smoothing).
+    pub fn shared(&self) -> Option<&Arc<RepairMemo>> {
+        self.shared.as_ref()
     }
     fn prepare(&mut self, n: usize) {
         if self.area.len() != n {
@@ -181,6 +195,8 @@ pub fn repair(
     }
     let n = grid.len();
     ws.prepare(n);
+    let memo = ws.shared.clone().filter(|m| m.is_for(grid));
+    let memo = memo.as_deref();
     let w = grid.width() as usize;
     let idx = |c: Cell| c.y as usize * w + c.x as usize;
 
@@ -301,6 +317,7 @@ pub fn repair(
         };
         let found = find_candidate(
             ws,
+            memo,
             grid,
             st,
             old_pts,
@@ -319,17 +336,33 @@ pub fn repair(
             piece_pts.push(v_out);
             piece_pts.dedup_by(|a, b| a.dist(*b) < 1e-12);
             srep.raw_cost = polyline_metrics(grid, &piece_pts).map(|m| m.0);
-            let pl = if opts.post_optimize {
-                Some(post_optimize_with_clearance(
-                    grid,
-                    &piece_pts,
-                    opts.los,
-                    opts.clearance_m,
-                ))
-            } else {
-                Polyline::new(grid, piece_pts)
+            let make = |piece_pts: &[Point]| {
+                let pl = if opts.post_optimize {
+                    Some(post_optimize_with_clearance(
+                        grid,
+                        piece_pts,
+                        opts.los,
+                        opts.clearance_m,
+                    ))
+                } else {
+                    Polyline::new(grid, piece_pts.to_vec())
+                };
+                pl.filter(|p| path_is_clear(grid, &p.points))
             };
-            pl.filter(|p| path_is_clear(grid, &p.points))
+            match memo {
+                Some(m) => {
+                    let (pl, hit) = m.piece(
+                        &piece_pts,
+                        opts.los,
+                        opts.clearance_m,
+                        opts.post_optimize,
+                        || make(&piece_pts),
+                    );
+                    report.shared += u64::from(hit);
+                    pl
+                }
+                None => make(&piece_pts),
+            }
         });
         match candidate {
             Some(pl) => {
@@ -463,6 +496,7 @@ fn flood_fill(
 #[allow(clippy::too_many_arguments)]
 fn find_candidate(
     ws: &mut BorderlandWorkspace,
+    memo: Option<&RepairMemo>,
     grid: &RiskGrid,
     st: &Stretch,
     old_pts: &[Point],
@@ -476,12 +510,12 @@ fn find_candidate(
     let bl = opts.borderland;
     if !bl.refine {
         return find_paper_candidate(
-            ws, grid, st, old_pts, c_in, c_out, has_no_fly, false, opts, budget, report,
+            ws, memo, grid, st, old_pts, c_in, c_out, has_no_fly, false, opts, budget, report,
         );
     }
     // The border-land candidate (escape / circumnavigate) first: cheap, O(perimeter).
     let paper = find_paper_candidate(
-        ws, grid, st, old_pts, c_in, c_out, has_no_fly, true, opts, budget, report,
+        ws, memo, grid, st, old_pts, c_in, c_out, has_no_fly, true, opts, budget, report,
     )?;
     let w = grid.width() as usize;
     let (mut x0, mut y0, mut x1, mut y1) = (
@@ -507,16 +541,19 @@ fn find_candidate(
         x1: (x1 + margin).min(grid.width() - 1),
         y1: (y1 + margin).min(grid.height() - 1),
     };
-    let res = ws.searcher.search(
+    let local = window_search(
+        &mut ws.searcher,
+        memo,
         grid,
         c_in,
         c_out,
-        &opts.plan,
+        opts,
         &win,
-        &remaining(budget, report),
-    );
+        budget,
+        report,
+    )?;
     let chain_cost = |cells: &[Cell]| crate::path::grid_path_metrics(grid, cells).0;
-    match (take(res, report)?, paper) {
+    match (local, paper) {
         (Some(local), Some((b, cells))) => {
             if chain_cost(&local) < chain_cost(&cells) - 1e-9 {
                 Ok(Some((Branch::LocalWindow { margin }, local)))
@@ -528,7 +565,7 @@ fn find_candidate(
         (None, Some(p)) => Ok(Some(p)),
         // Neither: the rest of Alg. 3 (reduce the area, or the growing no-fly window).
         (None, None) => find_paper_candidate(
-            ws, grid, st, old_pts, c_in, c_out, has_no_fly, false, opts, budget, report,
+            ws, memo, grid, st, old_pts, c_in, c_out, has_no_fly, false, opts, budget, report,
         ),
     }
 }
@@ -537,6 +574,7 @@ fn find_candidate(
 #[allow(clippy::too_many_arguments)]
 fn find_paper_candidate(
     ws: &mut BorderlandWorkspace,
+    memo: Option<&RepairMemo>,
     grid: &RiskGrid,
     st: &Stretch,
     old_pts: &[Point],
@@ -577,6 +615,7 @@ fn find_paper_candidate(
     let area_cells: Vec<u32> = st.cells.clone();
     let r = search_border_land(
         ws,
+        memo,
         grid,
         &area_cells,
         |ws: &BorderlandWorkspace, i| ws.area[i] == id,
@@ -633,6 +672,7 @@ fn find_paper_candidate(
             let vals = grid.values();
             let r = search_border_land(
                 ws,
+                memo,
                 grid,
                 &kept,
                 |ws: &BorderlandWorkspace, i| ws.area[i] == id && vals[i] > t,
@@ -674,15 +714,18 @@ fn find_paper_candidate(
         };
         let whole =
             win.x0 == 0 && win.y0 == 0 && win.x1 == grid.width() - 1 && win.y1 == grid.height() - 1;
-        let res = ws.searcher.search(
+        let res = window_search(
+            &mut ws.searcher,
+            memo,
             grid,
             c_in,
             c_out,
-            &opts.plan,
+            opts,
             &win,
-            &remaining(budget, report),
-        );
-        match take(res, report)? {
+            budget,
+            report,
+        )?;
+        match res {
             Some(cells) => {
                 let b = if whole {
                     Branch::WholeMap
@@ -764,11 +807,12 @@ fn escape_chain(
 }
 
 /// riskA* from `c_in` to `c_out` inside the border land of the area (`area` cells, with
-/// membership `in_area`): `rings` rings of flyable cells outside it, the old stretch's cells
-/// outside it, and the `extra` cells.
+/// membership `in_area`, true exactly for the cells of `area`): `rings` rings of flyable
+/// cells outside it, the old stretch's cells outside it, and the `extra` cells.
 #[allow(clippy::too_many_arguments)]
 fn search_border_land(
     ws: &mut BorderlandWorkspace,
+    memo: Option<&RepairMemo>,
     grid: &RiskGrid,
     area: &[u32],
     in_area: impl Fn(&BorderlandWorkspace, usize) -> bool,
@@ -781,6 +825,32 @@ fn search_border_land(
     budget: &Budget<'_>,
     report: &mut RepairReport,
 ) -> Result<Option<Vec<Cell>>, RepairError> {
+    // The border land is a function of the grid and of these four inputs, so they are the
+    // memo's key: a shared answer needs no rings built.
+    let key = memo.map(|_| {
+        let sorted = |v: Vec<u32>| {
+            let mut v = v;
+            v.sort_unstable();
+            v.dedup();
+            v
+        };
+        RegionKey::BorderLand {
+            area: sorted(area.to_vec()),
+            rings: rings.max(1),
+            stretch: sorted(
+                stretch_cells
+                    .iter()
+                    .copied()
+                    .filter(|&c| !in_area(ws, c as usize))
+                    .collect(),
+            ),
+            extra: sorted(extra.to_vec()),
+        }
+    });
+    let b = remaining(budget, report);
+    if let Some(answer) = memo_answer(memo, key.as_ref(), c_in, c_out, opts, &b, report) {
+        return Ok(answer);
+    }
     let gen_ = ws.new_region();
     let w = grid.width() as i64;
     let h = grid.height() as i64;
@@ -820,14 +890,89 @@ fn search_border_land(
     let region_ref: &Vec<u32> = region;
     let wu = grid.width() as usize;
     let reg = FnRegion(move |x: u32, y: u32| region_ref[y as usize * wu + x as usize] == gen_);
-    let res = searcher.search(
-        grid,
-        c_in,
-        c_out,
-        &opts.plan,
-        &reg,
-        &remaining(budget, report),
-    );
+    run_search(
+        searcher, memo, key, grid, c_in, c_out, opts, &reg, &b, report,
+    )
+}
+
+fn window_key(w: &Window) -> RegionKey {
+    RegionKey::Window([w.x0, w.y0, w.x1, w.y1])
+}
+
+/// A local search from `c_in` to `c_out` in a window, answered from the memo when an
+/// earlier repair of this map change ran it ([`memo_answer`], [`run_search`]).
+#[allow(clippy::too_many_arguments)]
+fn window_search(
+    searcher: &mut Searcher,
+    memo: Option<&RepairMemo>,
+    grid: &RiskGrid,
+    c_in: Cell,
+    c_out: Cell,
+    opts: &RepairOptions,
+    win: &Window,
+    budget: &Budget<'_>,
+    report: &mut RepairReport,
+) -> Result<Option<Vec<Cell>>, RepairError> {
+    let key = memo.map(|_| window_key(win));
+    let b = remaining(budget, report);
+    if let Some(answer) = memo_answer(memo, key.as_ref(), c_in, c_out, opts, &b, report) {
+        return Ok(answer);
+    }
+    run_search(
+        searcher, memo, key, grid, c_in, c_out, opts, win, &b, report,
+    )
+}
+
+/// The memo's answer to the search over the region `key` stands for, if it has one within
+/// the budget `b`. The report counts the expansions it took when it ran (the work behind the
+/// answer) and one more shared answer.
+fn memo_answer(
+    memo: Option<&RepairMemo>,
+    key: Option<&RegionKey>,
+    c_in: Cell,
+    c_out: Cell,
+    opts: &RepairOptions,
+    b: &Budget<'_>,
+    report: &mut RepairReport,
+) -> Option<Option<Vec<Cell>>> {
+    let a = memo?.search(c_in, c_out, &opts.plan, key?, b.max_expansions)?;
+    report.expanded += a.expanded;
+    report.shared += 1;
+    Some(a.cells)
+}
+
+/// Runs the search over `region` within budget `b` and, when it ran to its end, stores its
+/// answer under `key` for the other repairs of this map change.
+#[allow(clippy::too_many_arguments)]
+fn run_search<R: Region>(
+    searcher: &mut Searcher,
+    memo: Option<&RepairMemo>,
+    key: Option<RegionKey>,
+    grid: &RiskGrid,
+    c_in: Cell,
+    c_out: Cell,
+    opts: &RepairOptions,
+    region: &R,
+    b: &Budget<'_>,
+    report: &mut RepairReport,
+) -> Result<Option<Vec<Cell>>, RepairError> {
+    let res = searcher.search(grid, c_in, c_out, &opts.plan, region, b);
+    if let (Some(m), Some(k)) = (memo, key) {
+        let answer = match &res {
+            Ok(p) => Some(SearchAnswer {
+                cells: Some(p.cells.clone()),
+                expanded: p.expanded,
+            }),
+            Err(PlanError::NoPath { expanded, .. }) => Some(SearchAnswer {
+                cells: None,
+                expanded: *expanded,
+            }),
+            _ => None,
+        };
+        if let Some(a) = answer {
+            m.store_search(c_in, c_out, &opts.plan, k, a);
+        }
+    }
     take(res, report)
 }
 

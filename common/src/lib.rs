@@ -15,6 +15,7 @@ pub mod geo;
 pub mod grid;
 pub mod landmarks;
 pub mod los;
+pub mod memo;
 pub mod path;
 pub mod postopt;
 pub mod repair;

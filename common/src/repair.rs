@@ -96,8 +96,14 @@ pub struct RepairReport {
     pub repaired: usize,
     /// Stretches whose candidate cost more than the old one on the new map, and was dropped.
     pub discarded: usize,
-    /// Search nodes expanded (all local searches, or the full search).
+    /// Search nodes expanded (all local searches, or the full search). A local search whose
+    /// answer came from another repair of the same map change ([`crate::memo`]) counts the
+    /// expansions it took there: this is the work behind the answer.
     pub expanded: u64,
+    /// Local searches and post-optimized stretches taken from the map change's memo instead
+    /// of being computed again ([`crate::memo::RepairMemo`]).
+    #[serde(default)]
+    pub shared: u64,
     /// Cells visited outside searches (flood fill of areas, border-land rings, escapes).
     pub cells_visited: u64,
     /// Cost of the old path (from the position on) on the new map; when it now touches a
@@ -117,6 +123,7 @@ impl RepairReport {
             repaired: 0,
             discarded: 0,
             expanded: 0,
+            shared: 0,
             cells_visited: 0,
             old_cost_on_new_map: old_cost,
             old_path_valid: old_valid,

@@ -37,6 +37,7 @@ use serde::{Deserialize, Serialize};
 pub use crate::dubins::Pose;
 use crate::dubins::{DubinsError, DubinsPath, wrap_pi};
 use crate::grid::{Cell, Point, RiskGrid};
+use crate::memo::RepairMemo;
 use geom::Piece;
 
 /// One leg of a trajectory: a Dubins path (word, lengths, radius, start pose).
@@ -767,6 +768,19 @@ fn leg_is_clear(grid: &RiskGrid, field: &[u8], path: &DubinsPath, clearance_m: f
     })
 }
 
+/// [`leg_check`], from the memo when there is one.
+fn shared_leg_check(
+    memo: Option<&RepairMemo>,
+    grid: &RiskGrid,
+    path: &DubinsPath,
+    clearance_m: f64,
+) -> Result<f64, Conflict> {
+    match memo {
+        Some(m) => m.leg_check(path, clearance_m, || leg_check(grid, path, clearance_m)),
+        None => leg_check(grid, path, clearance_m),
+    }
+}
+
 /// The exact risk integral of a leg, or where it (or one of its parallels at
 /// `+-clearance_m`) touches a no-fly cell or leaves the map.
 fn leg_check(grid: &RiskGrid, path: &DubinsPath, clearance_m: f64) -> Result<f64, Conflict> {
@@ -868,6 +882,8 @@ fn interior_headings(incoming: f64, outgoing: f64, k: u32) -> Vec<f64> {
 
 struct Smoother<'a> {
     grid: &'a RiskGrid,
+    /// Dubins solutions and leg checks shared with the other repairs of a map change.
+    memo: Option<&'a RepairMemo>,
     opts: &'a SmoothOptions,
     tuning: &'a SmoothTuning,
     cap: f64,
@@ -895,12 +911,21 @@ impl Smoother<'_> {
             };
             n
         ];
-        out[0].path = Some(DubinsPath::shortest(
+        out[0].path = Some(self.solve(
             Pose::at(a.p, a.headings[0]),
             Pose::at(b.p, b.headings[0]),
             radius,
         )?);
         Ok(out)
+    }
+
+    /// The shortest Dubins path from `qa` to `qb`, from the memo when there is one.
+    fn solve(&self, qa: Pose, qb: Pose, radius: f64) -> Result<DubinsPath, DubinsError> {
+        let solve = || DubinsPath::shortest(qa, qb, radius);
+        match self.memo {
+            Some(m) => m.dubins(qa, qb, radius, solve),
+            None => solve(),
+        }
     }
 
     /// The path of edge `idx` of leg `j`, solved now if it was not yet.
@@ -914,13 +939,13 @@ impl Smoother<'_> {
             Pose::at(wa.p, wa.headings[idx / kb]),
             Pose::at(wb.p, wb.headings[idx % kb]),
         );
-        let p = DubinsPath::shortest(qa, qb, self.legs[j].radius)?;
+        let p = self.solve(qa, qb, self.legs[j].radius)?;
         self.legs[j].edges[idx].path = Some(p);
         Ok(p)
     }
 
     fn evaluate(&self, j: usize, path: &DubinsPath) -> State {
-        match leg_check(self.grid, path, self.tuning.clearance_m) {
+        match shared_leg_check(self.memo, self.grid, path, self.tuning.clearance_m) {
             Err(c) => State::Bad(Failure::Conflict(c)),
             Ok(cost) => {
                 let dev = leg_deviation(path, self.wps[j].p, self.wps[j + 1].p);
@@ -1247,18 +1272,33 @@ pub fn smooth_path_with(
     opts: &SmoothOptions,
     tuning: &SmoothTuning,
 ) -> Result<Trajectory, SmoothError> {
-    smooth_legs(grid, points, opts, tuning).map(|(t, _)| t)
+    smooth_path_shared(grid, points, opts, tuning, None)
+}
+
+/// [`smooth_path_with`], taking Dubins solutions and leg checks from `memo` (one map
+/// change's, [`crate::memo`]) where an earlier smoothing on this grid made them. The curve is
+/// the one computed without it; a memo made for another grid is ignored.
+pub fn smooth_path_shared(
+    grid: &RiskGrid,
+    points: &[Point],
+    opts: &SmoothOptions,
+    tuning: &SmoothTuning,
+    memo: Option<&RepairMemo>,
+) -> Result<Trajectory, SmoothError> {
+    let memo = memo.filter(|m| m.is_for(grid));
+    smooth_legs_with(grid, points, opts, tuning, Deviation::Measure, memo).map(|(t, _)| t)
 }
 
 /// [`smooth_path_with`], also returning for each leg the index of the input segment it
 /// stands for.
+#[cfg(test)]
 fn smooth_legs(
     grid: &RiskGrid,
     points: &[Point],
     opts: &SmoothOptions,
     tuning: &SmoothTuning,
 ) -> Result<(Trajectory, Vec<usize>), SmoothError> {
-    smooth_legs_with(grid, points, opts, tuning, Deviation::Measure)
+    smooth_legs_with(grid, points, opts, tuning, Deviation::Measure, None)
 }
 
 /// Whether [`smooth_legs_with`] measures the curve's deviation from its polyline.
@@ -1275,6 +1315,7 @@ fn smooth_legs_with(
     opts: &SmoothOptions,
     tuning: &SmoothTuning,
     deviation: Deviation,
+    memo: Option<&RepairMemo>,
 ) -> Result<(Trajectory, Vec<usize>), SmoothError> {
     opts.validate()?;
     tuning.validate(opts)?;
@@ -1359,6 +1400,7 @@ fn smooth_legs_with(
     }
     let mut sm = Smoother {
         grid,
+        memo,
         opts,
         tuning,
         cap: tuning.deviation_cap_m(opts),
@@ -1473,13 +1515,32 @@ pub fn smooth_spliced(
     opts: &SmoothOptions,
     tuning: &SmoothTuning,
 ) -> Result<(Trajectory, Option<SpliceReport>), SmoothError> {
-    match splice(grid, old, old_points, from_s_m, points, opts, tuning) {
+    smooth_spliced_shared(grid, old, old_points, from_s_m, points, opts, tuning, None)
+}
+
+/// [`smooth_spliced`] with a map change's memo, as [`smooth_path_shared`]: the same curve,
+/// with the Dubins solutions and leg checks (kept legs included) that an earlier smoothing on
+/// this grid made taken from `memo`.
+#[allow(clippy::too_many_arguments)]
+pub fn smooth_spliced_shared(
+    grid: &RiskGrid,
+    old: &Trajectory,
+    old_points: &[Point],
+    from_s_m: f64,
+    points: &[Point],
+    opts: &SmoothOptions,
+    tuning: &SmoothTuning,
+    memo: Option<&RepairMemo>,
+) -> Result<(Trajectory, Option<SpliceReport>), SmoothError> {
+    let memo = memo.filter(|m| m.is_for(grid));
+    match splice(grid, old, old_points, from_s_m, points, opts, tuning, memo) {
         Some(r) => Ok((r.0, Some(r.1))),
-        None => smooth_path_with(grid, points, opts, tuning).map(|t| (t, None)),
+        None => smooth_path_shared(grid, points, opts, tuning, memo).map(|t| (t, None)),
     }
 }
 
 /// The splice of [`smooth_spliced`], or `None` when it does not apply.
+#[allow(clippy::too_many_arguments)]
 fn splice(
     grid: &RiskGrid,
     old: &Trajectory,
@@ -1488,6 +1549,7 @@ fn splice(
     points: &[Point],
     opts: &SmoothOptions,
     tuning: &SmoothTuning,
+    memo: Option<&RepairMemo>,
 ) -> Option<(Trajectory, SpliceReport)> {
     let n = points.len();
     if old.cut_corners > 0 || old.segments.is_empty() || n < 2 || !from_s_m.is_finite() {
@@ -1603,8 +1665,15 @@ fn splice(
     stretch_pts.push(stretch_start);
     stretch_pts.extend_from_slice(&points[qi + 1..=qj]);
     // Its deviation is measured below, with the whole curve's.
-    let (mid, mid_orig) =
-        smooth_legs_with(grid, &stretch_pts, opts, &stretch_tuning, Deviation::Skip).ok()?;
+    let (mid, mid_orig) = smooth_legs_with(
+        grid,
+        &stretch_pts,
+        opts,
+        &stretch_tuning,
+        Deviation::Skip,
+        memo,
+    )
+    .ok()?;
     if mid.segments.is_empty() {
         return None;
     }
@@ -1635,7 +1704,7 @@ fn splice(
     let mut cost = mid.cost;
     let mut over_cap_legs = mid.over_cap_legs;
     for (leg, _) in kept_pre.iter().chain(&kept_suf) {
-        cost += leg_check(grid, leg, tuning.clearance_m).ok()?;
+        cost += shared_leg_check(memo, grid, leg, tuning.clearance_m).ok()?;
         let end = leg.endpoint().point();
         if leg_deviation(leg, leg.start.point(), end) > cap {
             over_cap_legs += 1;

@@ -288,6 +288,8 @@ async fn start_planner(port: u16, cfg: PlannerConfig) -> anyhow::Result<Node> {
 /// resident set size is then the planner's alone.
 struct PlannerProcess {
     child: std::process::Child,
+    /// Its config file, kept until the planner stops (it reads it at start).
+    _config: Option<tempfile::NamedTempFile>,
 }
 
 impl PlannerProcess {
@@ -307,10 +309,21 @@ impl PlannerProcess {
         };
         // Its own process group, so that a stop reaches a wrapped planner too.
         use std::os::unix::process::CommandExt;
-        let child = cmd
-            .process_group(0)
+        cmd.process_group(0)
             .args(["serve", "--mode", "client", "--connect"])
-            .arg(format!("tcp/127.0.0.1:{port}"))
+            .arg(format!("tcp/127.0.0.1:{port}"));
+        // SERVICE_BENCH_NO_SHARE=1: the planner repairs every UAV on its own (see
+        // `planner_config`), through a config file of its own.
+        let config = if no_share() {
+            let f = tempfile::NamedTempFile::new().context("planner config file")?;
+            std::fs::write(f.path(), "share_repairs = false\n")
+                .context("writing the planner config")?;
+            cmd.arg("--config").arg(f.path());
+            Some(f)
+        } else {
+            None
+        };
+        let child = cmd
             // Warnings only, like the in-process services: one info line per published
             // path would be part of the timing.
             .env(
@@ -320,7 +333,10 @@ impl PlannerProcess {
             .stdout(std::process::Stdio::null())
             .spawn()
             .with_context(|| format!("starting {exe} serve"))?;
-        Ok(Self { child })
+        Ok(Self {
+            child,
+            _config: config,
+        })
     }
 
     /// Resident set size of the planner process, bytes.
@@ -882,6 +898,7 @@ fn fleet_config(cfg: &PlannerConfig) -> anyhow::Result<FleetConfig> {
         max_expansions: st.max_expansions,
         max_uavs: st.max_uavs,
         repair_threads: 0,
+        share_repairs: st.share_repairs,
     })
 }
 
@@ -1270,6 +1287,21 @@ struct MissionFile {
     missions: Vec<Mission>,
 }
 
+/// `SERVICE_BENCH_NO_SHARE=1` turns off the sharing of work between the repairs of one map
+/// change (`share_repairs = false`) in the offline fleet and in the planner process, to
+/// measure what it saves.
+fn no_share() -> bool {
+    std::env::var_os("SERVICE_BENCH_NO_SHARE").is_some_and(|v| v == "1")
+}
+
+/// The planner settings of the delta runs: the defaults, with sharing as `no_share` says.
+fn planner_config() -> PlannerConfig {
+    PlannerConfig {
+        share_repairs: !no_share(),
+        ..PlannerConfig::default()
+    }
+}
+
 fn setup_tag() -> String {
     format!(
         "city {MAP_W}x{MAP_H}@{CELL_M} seed 1, corridor {CORRIDOR_Y:?}, zone {ZONE:?}, \
@@ -1336,7 +1368,7 @@ fn child_fleet(n: usize, file: &std::path::Path) -> anyhow::Result<serde_json::V
     let grid = city_grid()?;
     let (map0, map1, diff) = delta_maps(&grid)?;
     let missions = load_missions(file, n)?;
-    let off = offline_fleet(&PlannerConfig::default(), &map0, &map1, &diff, &missions)?;
+    let off = offline_fleet(&planner_config(), &map0, &map1, &diff, &missions)?;
     Ok(json!({
         "offline_fleet_repair_ms": off.fleet_ms, "offline_fleet_updates": off.fleet_updates,
         "offline_rss_per_uav_held_bytes": off.fleet_rss_held_per_uav,

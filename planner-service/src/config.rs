@@ -55,6 +55,10 @@ pub struct PlannerConfig {
     pub resync_retry_ms: u64,
     /// Upper bound on tracked UAVs (memory bound against a flood of ids).
     pub max_uavs: usize,
+    /// Let the repairs of one map change share their local searches and post-optimized
+    /// stretches (`common::memo`): UAVs on the same streets are then repaired once. The
+    /// paths are the same either way; `false` is for measuring what sharing saves.
+    pub share_repairs: bool,
 }
 
 impl Default for PlannerConfig {
@@ -74,6 +78,7 @@ impl Default for PlannerConfig {
             snapshot_timeout_ms: 15_000,
             resync_retry_ms: 1_000,
             max_uavs: 10_000,
+            share_repairs: true,
         }
     }
 }
@@ -95,6 +100,7 @@ pub struct Settings {
     pub snapshot_timeout: Duration,
     pub resync_retry: Duration,
     pub max_uavs: usize,
+    pub share_repairs: bool,
 }
 
 impl PlannerConfig {
@@ -161,6 +167,7 @@ impl PlannerConfig {
             snapshot_timeout: Duration::from_millis(self.snapshot_timeout_ms),
             resync_retry: Duration::from_millis(self.resync_retry_ms),
             max_uavs: self.max_uavs,
+            share_repairs: self.share_repairs,
         })
     }
 }

@@ -19,12 +19,13 @@
 //! Time is passed in (seconds on the service's monotonic clock) through [`Clock`].
 
 use std::collections::BTreeMap;
-use std::sync::Mutex;
 use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::{Arc, Mutex};
 
 use common::delta::{DiffMap, VersionedMap};
 use common::dstar_lite::DStarLite;
 use common::grid::{Cell, Point, RiskGrid};
+use common::memo::RepairMemo;
 use common::path::Polyline;
 use common::repair::{
     self as repair, CurrentPath, Outcome, RepairContext, RepairError, RepairMethod, RepairOptions,
@@ -285,6 +286,9 @@ pub struct FleetConfig {
     /// [`RepairWorkspace`]; 0 = one per core. The updates and their revisions do not depend on
     /// it.
     pub repair_threads: usize,
+    /// The repairs of one map change share their local searches and post-optimized stretches
+    /// ([`common::memo::RepairMemo`]); the updates are the same either way.
+    pub share_repairs: bool,
 }
 
 /// A path the planner holds for a UAV.
@@ -659,6 +663,11 @@ impl Fleet {
                 })
             })
             .collect();
+        // One memo per change: its answers hold on this grid only.
+        let memo = self
+            .cfg
+            .share_repairs
+            .then(|| Arc::new(RepairMemo::new(&map.grid)));
         let run_one = |ws: &mut RepairWorkspace, job: &Job<'_>| {
             let mut dstar = job.dstar.lock().unwrap_or_else(|e| e.into_inner());
             let mut attempt = Attempt::First;
@@ -672,6 +681,7 @@ impl Fleet {
                 // The workspace may be half-way through a search, and so may the UAV's D* Lite
                 // search: start afresh (D* Lite builds a new one at the next repair).
                 *ws = RepairWorkspace::default();
+                ws.ctx.borderland.share(memo.clone());
                 *dstar = None;
                 let e = panic_message(e.as_ref());
                 attempt = match attempt {
@@ -712,7 +722,28 @@ impl Fleet {
         while self.workspaces.len() < threads {
             self.workspaces.push(RepairWorkspace::default());
         }
+        for ws in &mut self.workspaces[..threads] {
+            ws.ctx.borderland.share(memo.clone());
+        }
         run_in_order(&mut self.workspaces[..threads], &jobs, &run_one, &mut apply);
+        for ws in &mut self.workspaces[..threads] {
+            ws.ctx.borderland.share(None);
+        }
+        if let Some(m) = &memo {
+            let s = m.stats();
+            tracing::debug!(
+                search_hits = s.search_hits,
+                search_runs = s.search_runs,
+                piece_hits = s.piece_hits,
+                piece_runs = s.piece_runs,
+                dubins_hits = s.dubins_hits,
+                dubins_runs = s.dubins_runs,
+                leg_hits = s.leg_hits,
+                leg_runs = s.leg_runs,
+                memo_bytes = m.memory_bytes(),
+                "shared repair work of this change"
+            );
+        }
         self.next_revision = next_revision;
         // Give the D* Lite searches back and apply the new revisions.
         let mut applied = applied.into_iter().peekable();
@@ -1086,9 +1117,12 @@ impl Repair<'_> {
             .options
             .turn_radius_m
             .unwrap_or(cfg.smooth.default_turn_radius_m);
+        // The map change's memo, when the fleet shares work between its repairs.
+        let memo = ws.ctx.borderland.shared().cloned();
+        let memo = memo.as_deref();
         let traj = if splice {
             // Keep the old curve outside the repaired stretch (checked again on this map).
-            planning::resmooth(
+            planning::resmooth_shared(
                 grid,
                 &held.path,
                 pred,
@@ -1096,15 +1130,17 @@ impl Repair<'_> {
                 radius,
                 cfg.smooth.min_turn_radius_m,
                 held.goal.heading_rad,
+                memo,
             )
         } else {
-            planning::smooth(
+            planning::smooth_shared(
                 grid,
                 &poly.points,
                 radius,
                 cfg.smooth.min_turn_radius_m,
                 pred.pose.heading_rad,
                 held.goal.heading_rad,
+                memo,
             )
         };
         let ms = (clock.now_s() - t0) * 1000.0;

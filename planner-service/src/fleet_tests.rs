@@ -27,6 +27,7 @@ fn cfg() -> FleetConfig {
         max_expansions: u64::MAX,
         max_uavs: 100,
         repair_threads: 1,
+        share_repairs: true,
     }
 }
 
@@ -374,6 +375,69 @@ fn three_changes(mut fleet: Fleet, m0: &VersionedMap) -> Vec<(Vec<PathUpdate>, V
         out.push((streamed, revs));
     }
     out
+}
+
+/// Sharing work between the repairs of a change (`FleetConfig::share_repairs`) changes no
+/// update: the same paths, revisions and reasons, on one thread or three, while the memo did
+/// answer searches and Dubins solutions.
+#[test]
+fn shared_repairs_equal_unshared_ones() {
+    let m = map();
+    let fleet = |share: bool, threads: usize| {
+        let mut f = busy_fleet(RepairKind::Borderland, threads, &m, 60);
+        f.cfg.share_repairs = share;
+        f
+    };
+    let alone = three_changes(fleet(false, 1), &m);
+    for threads in [1, 3] {
+        let shared = three_changes(fleet(true, threads), &m);
+        assert_eq!(alone.len(), shared.len());
+        for (step, (a, s)) in alone.iter().zip(&shared).enumerate() {
+            assert!(!a.0.is_empty(), "step {step}: nothing repaired");
+            assert_eq!(a.0, s.0, "{threads} threads, step {step}: updates differ");
+            assert_eq!(a.1, s.1, "{threads} threads, step {step}: revisions differ");
+        }
+    }
+    // The memo was used: replay the first change's repairs with one handed over by hand.
+    let f = fleet(true, 1);
+    let mut m1 = m.clone();
+    let diff = m1.apply(&block(&m1, 18, 4, 4, 26)).unwrap();
+    let memo = Arc::new(RepairMemo::new(&m1.grid));
+    let mut ws = RepairWorkspace::default();
+    ws.ctx.borderland.share(Some(memo.clone()));
+    let mut repaired = 0;
+    let ids: Vec<UavId> = f.uavs.keys().cloned().collect();
+    for id in &ids {
+        let u = &f.uavs[id];
+        let Some(held) = u.held.as_ref() else {
+            continue;
+        };
+        let job = Job {
+            id,
+            held,
+            state: u.state.as_ref(),
+            encoding: u.encoding,
+            dstar: Mutex::new(None),
+        };
+        let mut dstar = None;
+        repaired += map_change_one(
+            &f.cfg,
+            &mut ws,
+            &mut dstar,
+            &m1,
+            &diff,
+            &job,
+            &At(1.0),
+            Attempt::First,
+        )
+        .is_some() as usize;
+    }
+    let st = memo.stats();
+    assert!(repaired > 10, "{repaired} repaired");
+    assert!(st.search_hits > 0 && st.search_runs > 0, "{st:?}");
+    // These UAVs fly rows of their own, so they share little (no leg checks at all); the
+    // memo's tests in `common` cover UAVs on one street.
+    assert!(st.dubins_hits > 0 && st.dubins_runs > 0, "{st:?}");
 }
 
 #[test]

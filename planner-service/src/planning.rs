@@ -5,12 +5,13 @@
 
 use common::delta::{DiffMap, VersionedMap};
 use common::grid::{Cell, Point, RiskGrid};
+use common::memo::RepairMemo;
 use common::path::{GridPath, Polyline};
 use common::postopt::{LosCost, post_optimize_with_clearance};
 use common::search::{Budget, PlanError, PlanOptions};
 use common::smooth::{
     FLIGHT_SAMPLE_STEP_M, Pose, SmoothError, SmoothOptions, SmoothTuning, Trajectory,
-    flight_clearance_m, smooth_path_with, smooth_spliced,
+    flight_clearance_m, smooth_path_shared, smooth_spliced_shared,
 };
 use common::wire::{ErrorCode, ErrorReply, Goal, PathMetrics, PlanRequest, PlannedPath};
 
@@ -142,6 +143,28 @@ pub fn smooth(
     start_heading_rad: f64,
     goal_heading_rad: Option<f64>,
 ) -> Option<Trajectory> {
+    smooth_shared(
+        grid,
+        points,
+        turn_radius_m,
+        min_turn_radius_m,
+        start_heading_rad,
+        goal_heading_rad,
+        None,
+    )
+}
+
+/// [`smooth`] with the Dubins solutions and leg checks of a map change's memo
+/// (`common::memo`); the same curve, and the same check before it is published.
+pub fn smooth_shared(
+    grid: &RiskGrid,
+    points: &[Point],
+    turn_radius_m: f64,
+    min_turn_radius_m: f64,
+    start_heading_rad: f64,
+    goal_heading_rad: Option<f64>,
+    memo: Option<&RepairMemo>,
+) -> Option<Trajectory> {
     if turn_radius_m <= 0.0 || points.len() < 2 {
         return None;
     }
@@ -150,7 +173,7 @@ pub fn smooth(
         min_turn_radius_m: min_turn_radius_m.min(turn_radius_m),
     };
     let tuning = flight_tuning(grid, &opts, start_heading_rad, goal_heading_rad);
-    publishable(grid, smooth_path_with(grid, points, &opts, &tuning))
+    publishable(grid, smooth_path_shared(grid, points, &opts, &tuning, memo))
 }
 
 /// The smoother's knobs for a curve a UAV will fly: from its heading, keeping
@@ -171,8 +194,9 @@ fn flight_tuning(
 }
 
 /// The curve to publish from a smoothing result: the smoother promises a clear curve, and a
-/// published curve is checked here as well (a UAV flies it and an error in the smoother must
-/// not reach one), together with the polyline a UAV steers along when it samples the curve.
+/// published curve is checked here as well (a UAV flies it and an error in the smoother, or
+/// in the memo it may have used, must not reach one), together with the polyline a UAV
+/// steers along when it samples the curve. This check never uses a memo.
 /// `None`: the UAV flies the polyline.
 fn publishable(grid: &RiskGrid, r: Result<Trajectory, SmoothError>) -> Option<Trajectory> {
     match r {
@@ -210,15 +234,40 @@ pub fn resmooth(
     min_turn_radius_m: f64,
     goal_heading_rad: Option<f64>,
 ) -> Option<Trajectory> {
+    resmooth_shared(
+        grid,
+        old,
+        pred,
+        points,
+        turn_radius_m,
+        min_turn_radius_m,
+        goal_heading_rad,
+        None,
+    )
+}
+
+/// [`resmooth`] with a map change's memo, as [`smooth_shared`].
+#[allow(clippy::too_many_arguments)]
+pub fn resmooth_shared(
+    grid: &RiskGrid,
+    old: &PlannedPath,
+    pred: &Predicted,
+    points: &[Point],
+    turn_radius_m: f64,
+    min_turn_radius_m: f64,
+    goal_heading_rad: Option<f64>,
+    memo: Option<&RepairMemo>,
+) -> Option<Trajectory> {
     let start_heading_rad = pred.pose.heading_rad;
     let Some(old_traj) = old.trajectory.as_ref() else {
-        return smooth(
+        return smooth_shared(
             grid,
             points,
             turn_radius_m,
             min_turn_radius_m,
             start_heading_rad,
             goal_heading_rad,
+            memo,
         );
     };
     if turn_radius_m <= 0.0 || points.len() < 2 {
@@ -229,7 +278,7 @@ pub fn resmooth(
         min_turn_radius_m: min_turn_radius_m.min(turn_radius_m),
     };
     let tuning = flight_tuning(grid, &opts, start_heading_rad, goal_heading_rad);
-    let r = smooth_spliced(
+    let r = smooth_spliced_shared(
         grid,
         old_traj,
         &old.waypoints,
@@ -237,6 +286,7 @@ pub fn resmooth(
         points,
         &opts,
         &tuning,
+        memo,
     );
     publishable(grid, r.map(|(t, _)| t))
 }

@@ -189,6 +189,7 @@ pub async fn run(
         max_uavs: st.max_uavs,
         // One repair thread per core (the planning slots wait for the state lock meanwhile).
         repair_threads: 0,
+        share_repairs: st.share_repairs,
     };
     let shared = Arc::new(Shared {
         session: session.clone(),

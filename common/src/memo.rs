@@ -1,0 +1,489 @@
+//! Work that the repairs of one map change can share (an addition to the paper).
+//!
+//! Risk-aware paths funnel: riskA* sends every UAV of a city over the same low-risk streets,
+//! so a change that crosses many paths usually crosses them at the same few cells. Borderland
+//! then runs, UAV after UAV, the same local searches between the same cells in the same
+//! region, and post-optimizes the same chains; the smoother then solves the same Dubins legs
+//! between the same poses and checks them against the same cells. All of these are pure
+//! functions of the map and of their inputs, so one map change can run each of them once and
+//! hand the answer to every repair that asks the same question ([`RepairMemo`]).
+//!
+//! The curve a UAV is sent is still checked on its own before it is published (the
+//! planner's last check does not go through the memo), so a wrong entry could not put an
+//! unsafe curve in the air.
+//!
+//! The keys are the inputs themselves, compared exactly (cells, the bits of every number,
+//! the full set of cells a search may use), never a hash of them: a shared answer is the
+//! answer the repair would have computed. A memo belongs to one grid; it is created for one
+//! map change and dropped after it, and a repair ignores a memo made for another grid.
+
+use std::collections::HashMap;
+use std::hash::{BuildHasherDefault, Hasher};
+use std::sync::Mutex;
+use std::sync::atomic::{AtomicU64, Ordering};
+
+use crate::dubins::{DubinsError, DubinsPath, Pose, Word};
+use crate::grid::{Cell, Point, RiskGrid};
+use crate::path::Polyline;
+use crate::postopt::LosCost;
+use crate::search::{Algorithm, PlanOptions};
+use crate::smooth::Conflict;
+
+/// Entries per table at most: past that a memo answers what it holds and stores no more, so
+/// that one change over a huge fleet cannot grow it without bound (a Dubins entry is about
+/// 120 bytes with its key).
+const MAX_ENTRIES: usize = 1 << 18;
+
+/// A multiply-rotate hasher with a final avalanche (the keys are our own numbers, so there
+/// is no flooding to defend against; SipHash would cost more than some of the work saved).
+#[derive(Debug, Default, Clone, Copy)]
+struct FastHasher(u64);
+
+impl Hasher for FastHasher {
+    fn write(&mut self, bytes: &[u8]) {
+        let mut chunks = bytes.chunks_exact(8);
+        for c in &mut chunks {
+            self.write_u64(u64::from_le_bytes(c.try_into().expect("8 bytes")));
+        }
+        let rest = chunks.remainder();
+        if !rest.is_empty() {
+            let mut b = [0u8; 8];
+            b[..rest.len()].copy_from_slice(rest);
+            self.write_u64(u64::from_le_bytes(b) ^ ((rest.len() as u64) << 56));
+        }
+    }
+    fn write_u64(&mut self, v: u64) {
+        self.0 = (self.0.rotate_left(5) ^ v).wrapping_mul(0x51_7c_c1_b7_27_22_0a_95);
+    }
+    fn write_u32(&mut self, v: u32) {
+        self.write_u64(u64::from(v));
+    }
+    fn write_u8(&mut self, v: u8) {
+        self.write_u64(u64::from(v));
+    }
+    fn write_usize(&mut self, v: usize) {
+        self.write_u64(v as u64);
+    }
+    fn finish(&self) -> u64 {
+        // The 64-bit finaliser of MurmurHash3: every input bit reaches the low bits, which
+        // pick the bucket (coordinates such as 822.5 m have all-zero low mantissa bits).
+        let mut x = self.0;
+        x ^= x >> 33;
+        x = x.wrapping_mul(0xff51_afd7_ed55_8ccd);
+        x ^= x >> 33;
+        x = x.wrapping_mul(0xc4ce_b9fe_1a85_ec53);
+        x ^ (x >> 33)
+    }
+}
+
+type FastMap<K, V> = HashMap<K, V, BuildHasherDefault<FastHasher>>;
+
+/// Which grid a memo belongs to: the address and shape of its risk-costs. The grid is
+/// borrowed, unchanged, for as long as the repairs of one change run.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+struct GridId {
+    values: usize,
+    len: usize,
+    width: u32,
+    cell_size_bits: u64,
+}
+
+impl GridId {
+    fn of(grid: &RiskGrid) -> Self {
+        Self {
+            values: grid.values().as_ptr() as usize,
+            len: grid.len(),
+            width: grid.width(),
+            cell_size_bits: grid.cell_size_m().to_bits(),
+        }
+    }
+}
+
+/// The cells a local search may use, exactly.
+#[derive(Debug, Clone, PartialEq, Eq, Hash)]
+pub(crate) enum RegionKey {
+    /// A window `[x0, y0, x1, y1]` (inclusive).
+    Window([u32; 4]),
+    /// Borderland's border land (`crate::borderland`): `rings` rings of flyable cells round
+    /// the `area` cells, the `stretch` cells (outside the area) and the `extra` cells; every
+    /// list sorted, without repeats. The region is a function of these and the grid.
+    BorderLand {
+        area: Vec<u32>,
+        rings: u32,
+        stretch: Vec<u32>,
+        extra: Vec<u32>,
+    },
+}
+
+#[derive(Debug, Clone, PartialEq, Eq, Hash)]
+struct SearchKey {
+    start: (u32, u32),
+    goal: (u32, u32),
+    /// Algorithm, `k` and RA*'s weight, as bits.
+    plan: (u8, u64, u64),
+    region: RegionKey,
+}
+
+/// The answer of a finished search: its cells (or none when no path exists) and the nodes it
+/// expanded.
+#[derive(Debug, Clone)]
+pub(crate) struct SearchAnswer {
+    pub(crate) cells: Option<Vec<Cell>>,
+    pub(crate) expanded: u64,
+}
+
+#[derive(Debug, Clone, PartialEq, Eq, Hash)]
+struct PieceKey {
+    points: Vec<(u64, u64)>,
+    los: u8,
+    clearance_bits: u64,
+    post_optimize: bool,
+}
+
+/// A Dubins problem: both poses and the radius, as bits.
+type DubinsKey = [u64; 7];
+/// A leg check: the leg (start pose, radius, word, lengths) and the clearance, as bits.
+type LegKey = [u64; 9];
+
+/// How much a memo shared (see [`RepairMemo::stats`]).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct MemoStats {
+    /// Local searches answered from the memo, and searches run (and then stored).
+    pub search_hits: u64,
+    pub search_runs: u64,
+    /// Candidate stretches whose post-optimization came from the memo, and those computed.
+    pub piece_hits: u64,
+    pub piece_runs: u64,
+    /// Dubins solutions taken from the memo, and solved.
+    pub dubins_hits: u64,
+    pub dubins_runs: u64,
+    /// Exact leg checks (risk integral and clearance) taken from the memo, and run.
+    pub leg_hits: u64,
+    pub leg_runs: u64,
+}
+
+/// Answers shared by the Borderland repairs of one map change, across UAVs and threads.
+///
+/// Create one per map change with the grid the repairs run on
+/// ([`crate::borderland::BorderlandWorkspace::share`] hands it to a workspace) and drop it
+/// afterwards. Entries are computed outside the lock; two threads asking the same question
+/// at the same moment may both compute it, and get the same answer.
+#[derive(Debug)]
+pub struct RepairMemo {
+    grid: GridId,
+    searches: Mutex<FastMap<SearchKey, SearchAnswer>>,
+    pieces: Mutex<FastMap<PieceKey, Option<Polyline>>>,
+    dubins: Mutex<FastMap<DubinsKey, DubinsPath>>,
+    legs: Mutex<FastMap<LegKey, Result<f64, Conflict>>>,
+    counts: [AtomicU64; 8],
+}
+
+/// Indices into [`RepairMemo::counts`].
+const SEARCH_HITS: usize = 0;
+const SEARCH_RUNS: usize = 1;
+const PIECE_HITS: usize = 2;
+const PIECE_RUNS: usize = 3;
+const DUBINS_HITS: usize = 4;
+const DUBINS_RUNS: usize = 5;
+const LEG_HITS: usize = 6;
+const LEG_RUNS: usize = 7;
+
+impl RepairMemo {
+    /// An empty memo for the repairs that run on `grid`.
+    pub fn new(grid: &RiskGrid) -> Self {
+        Self {
+            grid: GridId::of(grid),
+            searches: Mutex::default(),
+            pieces: Mutex::default(),
+            dubins: Mutex::default(),
+            legs: Mutex::default(),
+            counts: Default::default(),
+        }
+    }
+
+    /// Whether this memo was made for `grid` (the same risk-costs in memory, same shape).
+    pub fn is_for(&self, grid: &RiskGrid) -> bool {
+        self.grid == GridId::of(grid)
+    }
+
+    pub fn stats(&self) -> MemoStats {
+        let c = |i: usize| self.counts[i].load(Ordering::Relaxed);
+        MemoStats {
+            search_hits: c(SEARCH_HITS),
+            search_runs: c(SEARCH_RUNS),
+            piece_hits: c(PIECE_HITS),
+            piece_runs: c(PIECE_RUNS),
+            dubins_hits: c(DUBINS_HITS),
+            dubins_runs: c(DUBINS_RUNS),
+            leg_hits: c(LEG_HITS),
+            leg_runs: c(LEG_RUNS),
+        }
+    }
+
+    fn count(&self, i: usize) {
+        self.counts[i].fetch_add(1, Ordering::Relaxed);
+    }
+
+    /// Bytes held by the entries (keys and answers), roughly.
+    pub fn memory_bytes(&self) -> usize {
+        let s = lock(&self.searches);
+        let p = lock(&self.pieces);
+        let searches: usize = s
+            .iter()
+            .map(|(k, v)| {
+                let region = match &k.region {
+                    RegionKey::Window(_) => 0,
+                    RegionKey::BorderLand {
+                        area,
+                        stretch,
+                        extra,
+                        ..
+                    } => (area.len() + stretch.len() + extra.len()) * 4,
+                };
+                64 + region + v.cells.as_ref().map_or(0, |c| c.len() * 8)
+            })
+            .sum();
+        let pieces: usize = p
+            .iter()
+            .map(|(k, v)| 64 + k.points.len() * 16 + v.as_ref().map_or(0, |p| p.points.len() * 16))
+            .sum();
+        let entry = |key: usize, value: usize| key + value + 8;
+        let dubins = lock(&self.dubins).len() * entry(56, std::mem::size_of::<DubinsPath>());
+        let legs = lock(&self.legs).len() * entry(72, std::mem::size_of::<Result<f64, Conflict>>());
+        searches + pieces + dubins + legs
+    }
+
+    /// The stored answer of the search from `start` to `goal` with `plan` over `region`, if it
+    /// fits within `max_expansions` (a search that needed more would have run out of budget).
+    pub(crate) fn search(
+        &self,
+        start: Cell,
+        goal: Cell,
+        plan: &PlanOptions,
+        region: &RegionKey,
+        max_expansions: u64,
+    ) -> Option<SearchAnswer> {
+        let key = search_key(start, goal, plan, region.clone());
+        let hit = lock(&self.searches)
+            .get(&key)
+            .filter(|a| a.expanded <= max_expansions)
+            .cloned();
+        if hit.is_some() {
+            self.count(SEARCH_HITS);
+        }
+        hit
+    }
+
+    /// Stores the answer of a search that ran to its end (found a path or proved there is
+    /// none); budget and cancellation errors are not answers and are never stored.
+    pub(crate) fn store_search(
+        &self,
+        start: Cell,
+        goal: Cell,
+        plan: &PlanOptions,
+        region: RegionKey,
+        answer: SearchAnswer,
+    ) {
+        self.count(SEARCH_RUNS);
+        insert(
+            &self.searches,
+            search_key(start, goal, plan, region),
+            answer,
+        );
+    }
+
+    /// The post-optimized, checked candidate made from `points` with these options, or
+    /// `compute()`'s answer, stored for the next repair; and whether it came from the memo.
+    pub(crate) fn piece(
+        &self,
+        points: &[Point],
+        los: LosCost,
+        clearance_m: f64,
+        post_optimize: bool,
+        compute: impl FnOnce() -> Option<Polyline>,
+    ) -> (Option<Polyline>, bool) {
+        let key = PieceKey {
+            points: points
+                .iter()
+                .map(|p| (p.x_m.to_bits(), p.y_m.to_bits()))
+                .collect(),
+            los: match los {
+                LosCost::Exact => 0,
+                LosCost::Sampled => 1,
+            },
+            clearance_bits: clearance_m.to_bits(),
+            post_optimize,
+        };
+        if let Some(v) = lock(&self.pieces).get(&key) {
+            self.count(PIECE_HITS);
+            return (v.clone(), true);
+        }
+        let v = compute();
+        self.count(PIECE_RUNS);
+        insert(&self.pieces, key, v.clone());
+        (v, false)
+    }
+
+    /// The shortest Dubins path from `qa` to `qb` with radius `radius_m`, or `solve()`'s,
+    /// stored when it is one (errors are the caller's inputs and are not stored).
+    pub(crate) fn dubins(
+        &self,
+        qa: Pose,
+        qb: Pose,
+        radius_m: f64,
+        solve: impl FnOnce() -> Result<DubinsPath, DubinsError>,
+    ) -> Result<DubinsPath, DubinsError> {
+        let key: DubinsKey = [
+            qa.x_m.to_bits(),
+            qa.y_m.to_bits(),
+            qa.heading_rad.to_bits(),
+            qb.x_m.to_bits(),
+            qb.y_m.to_bits(),
+            qb.heading_rad.to_bits(),
+            radius_m.to_bits(),
+        ];
+        if let Some(p) = lock(&self.dubins).get(&key) {
+            self.count(DUBINS_HITS);
+            return Ok(*p);
+        }
+        let p = solve()?;
+        self.count(DUBINS_RUNS);
+        insert(&self.dubins, key, p);
+        Ok(p)
+    }
+
+    /// The exact check of `leg` with its parallels at `clearance_m` (its risk integral, or
+    /// where it meets a no-fly cell or leaves the map), or `check()`'s, stored.
+    pub(crate) fn leg_check(
+        &self,
+        leg: &DubinsPath,
+        clearance_m: f64,
+        check: impl FnOnce() -> Result<f64, Conflict>,
+    ) -> Result<f64, Conflict> {
+        let word = match leg.word {
+            Word::LSL => 0,
+            Word::LSR => 1,
+            Word::RSL => 2,
+            Word::RSR => 3,
+            Word::RLR => 4,
+            Word::LRL => 5,
+        };
+        let key: LegKey = [
+            leg.start.x_m.to_bits(),
+            leg.start.y_m.to_bits(),
+            leg.start.heading_rad.to_bits(),
+            leg.radius_m.to_bits(),
+            word,
+            leg.lengths_m[0].to_bits(),
+            leg.lengths_m[1].to_bits(),
+            leg.lengths_m[2].to_bits(),
+            clearance_m.to_bits(),
+        ];
+        if let Some(r) = lock(&self.legs).get(&key) {
+            self.count(LEG_HITS);
+            return *r;
+        }
+        let r = check();
+        self.count(LEG_RUNS);
+        insert(&self.legs, key, r);
+        r
+    }
+}
+
+fn search_key(start: Cell, goal: Cell, plan: &PlanOptions, region: RegionKey) -> SearchKey {
+    SearchKey {
+        start: (start.x, start.y),
+        goal: (goal.x, goal.y),
+        plan: (
+            match plan.algorithm {
+                Algorithm::RiskAStar => 0,
+                Algorithm::AStar => 1,
+                Algorithm::RaStar => 2,
+            },
+            plan.k.to_bits(),
+            plan.ra_weight.to_bits(),
+        ),
+        region,
+    }
+}
+
+/// Stores an entry unless the table is full ([`MAX_ENTRIES`]).
+fn insert<K: std::hash::Hash + Eq, V>(m: &Mutex<FastMap<K, V>>, k: K, v: V) {
+    let mut t = lock(m);
+    if t.len() < MAX_ENTRIES {
+        t.insert(k, v);
+    }
+}
+
+/// Entries are whole values inserted in one step, so a lock poisoned by a panicking repair
+/// still guards consistent data.
+fn lock<T>(m: &Mutex<T>) -> std::sync::MutexGuard<'_, T> {
+    m.lock().unwrap_or_else(|e| e.into_inner())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::hash::BuildHasher;
+
+    #[test]
+    fn a_stored_search_is_answered_only_within_the_budget() {
+        let grid = RiskGrid::uniform(10, 10, 5.0, 0.2).unwrap();
+        let memo = RepairMemo::new(&grid);
+        let plan = PlanOptions::default();
+        let (a, b) = (Cell::new(1, 1), Cell::new(8, 8));
+        let region = RegionKey::Window([0, 0, 9, 9]);
+        assert!(memo.search(a, b, &plan, &region, u64::MAX).is_none());
+        memo.store_search(
+            a,
+            b,
+            &plan,
+            region.clone(),
+            SearchAnswer {
+                cells: Some(vec![a, b]),
+                expanded: 40,
+            },
+        );
+        // A search that needed 40 expansions would have failed with a budget of 39.
+        assert!(memo.search(a, b, &plan, &region, 39).is_none());
+        let hit = memo.search(a, b, &plan, &region, 40).unwrap();
+        assert_eq!((hit.cells, hit.expanded), (Some(vec![a, b]), 40));
+        // Any other input is another question.
+        let k = PlanOptions::riskastar(1.0);
+        assert!(memo.search(a, b, &k, &region, 40).is_none());
+        assert!(memo.search(b, a, &plan, &region, 40).is_none());
+        let other = RegionKey::Window([0, 0, 9, 8]);
+        assert!(memo.search(a, b, &plan, &other, 40).is_none());
+        let s = memo.stats();
+        assert_eq!((s.search_hits, s.search_runs), (1, 1));
+    }
+
+    #[test]
+    fn the_hash_spreads_round_coordinates_over_the_buckets() {
+        // Keys of points on a 5 m lattice differ only in their high bits; the buckets are
+        // picked by the low bits.
+        let build = BuildHasherDefault::<FastHasher>::default();
+        let mut low: Vec<u64> = (0..4096u64)
+            .map(|i| {
+                let (x, y) = ((i % 64) as f64 * 5.0 + 2.5, (i / 64) as f64 * 5.0 + 2.5);
+                build.hash_one([x.to_bits(), y.to_bits(), 10.0f64.to_bits()]) & 4095
+            })
+            .collect();
+        low.sort_unstable();
+        low.dedup();
+        // A uniform hash fills about 63 % of 4096 buckets with 4096 keys.
+        assert!(low.len() > 2300, "{} of 4096 buckets", low.len());
+    }
+
+    #[test]
+    fn a_full_table_answers_what_it_holds_and_stores_no_more() {
+        let m: Mutex<FastMap<u64, u64>> = Mutex::default();
+        for k in 0..(MAX_ENTRIES as u64 + 10) {
+            insert(&m, k, k);
+        }
+        let t = lock(&m);
+        assert_eq!(t.len(), MAX_ENTRIES);
+        assert_eq!(t.get(&5), Some(&5));
+        assert_eq!(t.get(&(MAX_ENTRIES as u64 + 5)), None);
+    }
+}
