@@ -188,7 +188,7 @@ pub fn repair(
     };
     // Points at most one cell apart (collinear, so geometry and cost are those of the path):
     // stretches then end next to the changed area even on long post-optimized segments.
-    let dense = densify(&path.points, grid.cell_size_m());
+    let (dense, origin) = densify(&path.points, grid.cell_size_m());
     let pts = &dense;
     if pts.len() < 2 {
         return unchanged(&mut report);
@@ -203,10 +203,17 @@ pub fn repair(
     // Check (lines 2-7): affected segments and the M_diff cells each touches.
     let mut touched_diff: Vec<Vec<u32>> = vec![Vec::new(); pts.len() - 1];
     if let Some(bb) = diff.increased_bbox() {
+        // M_diff = 1 only inside the box of its raised cells: a segment whose cells (within
+        // a cell of its ends' cells) all lie outside it touches none, and is not walked. The
+        // pieces of a path segment lie in its box, so a segment that cannot reach the box
+        // rules out all of its pieces at once.
+        let may: Vec<bool> = path
+            .points
+            .windows(2)
+            .map(|s| los::may_touch_box(grid, s[0], s[1], bb))
+            .collect();
         for (i, s) in pts.windows(2).enumerate() {
-            // M_diff = 1 only inside the box of its raised cells: a segment whose cells (within
-            // a cell of its ends' cells) all lie outside it touches none, and is not walked.
-            if !los::may_touch_box(grid, s[0], s[1], bb) {
+            if !may[origin[i] as usize] || !los::may_touch_box(grid, s[0], s[1], bb) {
                 continue;
             }
             los::for_each_touched_cell(grid, s[0], s[1], |c| {
@@ -992,25 +999,57 @@ fn area_extent(grid: &RiskGrid, cells: &[u32]) -> u32 {
 }
 
 /// Inserts collinear points so that consecutive points are at most `step` apart.
-fn densify(points: &[Point], step: f64) -> Vec<Point> {
+fn densify(points: &[Point], step: f64) -> (Vec<Point>, Vec<u32>) {
     let mut out = Vec::with_capacity(points.len());
-    for w in points.windows(2) {
+    // The input segment each output segment lies on.
+    let mut origin = Vec::with_capacity(points.len());
+    for (k, w) in points.windows(2).enumerate() {
         out.push(w[0]);
+        origin.push(k as u32);
         let n = (w[0].dist(w[1]) / step).ceil() as usize;
         for i in 1..n {
             out.push(w[0].lerp(w[1], i as f64 / n as f64));
+            origin.push(k as u32);
         }
     }
     if let Some(&l) = points.last() {
         out.push(l);
     }
-    out
+    origin.truncate(out.len().saturating_sub(1));
+    (out, origin)
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
     use crate::rng::SplitMix64;
+
+    /// Every densified segment lies on the input segment `densify` names for it, and the
+    /// segments follow the input in order.
+    #[test]
+    fn densified_segments_name_the_input_segment_they_lie_on() {
+        let mut rng = SplitMix64::new(11);
+        for _ in 0..200 {
+            let n = 1 + rng.below(6) as usize;
+            let mut pts: Vec<Point> = (0..n)
+                .map(|_| Point::new(rng.range_f64(0.0, 80.0), rng.range_f64(0.0, 60.0)))
+                .collect();
+            if n > 2 && rng.below(4) == 0 {
+                pts[1] = pts[0]; // a repeated point
+            }
+            let (dense, origin) = densify(&pts, 5.0);
+            assert_eq!(origin.len(), dense.len().saturating_sub(1));
+            assert!(origin.windows(2).all(|w| w[0] <= w[1]));
+            for (i, &k) in origin.iter().enumerate() {
+                let (a, b) = (pts[k as usize], pts[k as usize + 1]);
+                for p in [dense[i], dense[i + 1]] {
+                    // On the segment: the distances add up.
+                    let gap = a.dist(p) + p.dist(b) - a.dist(b);
+                    assert!(gap.abs() < 1e-9, "{p:?} off {a:?} -> {b:?}");
+                }
+            }
+        }
+    }
 
     /// The box test never skips a segment that touches a cell of the box.
     #[test]

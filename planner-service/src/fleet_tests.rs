@@ -378,28 +378,41 @@ fn three_changes(mut fleet: Fleet, m0: &VersionedMap) -> Vec<(Vec<PathUpdate>, V
 }
 
 /// Sharing work between the repairs of a change (`FleetConfig::share_repairs`) changes no
-/// update: the same paths, revisions and reasons, on one thread or three, while the memo did
-/// answer searches and Dubins solutions.
+/// update, for every repair method: the same paths, revisions and reasons, on one thread or
+/// three, while the memo did answer searches and Dubins solutions.
 #[test]
 fn shared_repairs_equal_unshared_ones() {
     let m = map();
-    let fleet = |share: bool, threads: usize| {
-        let mut f = busy_fleet(RepairKind::Borderland, threads, &m, 60);
+    let fleet = |kind: RepairKind, share: bool, threads: usize| {
+        let mut f = busy_fleet(kind, threads, &m, 60);
         f.cfg.share_repairs = share;
         f
     };
-    let alone = three_changes(fleet(false, 1), &m);
-    for threads in [1, 3] {
-        let shared = three_changes(fleet(true, threads), &m);
-        assert_eq!(alone.len(), shared.len());
-        for (step, (a, s)) in alone.iter().zip(&shared).enumerate() {
-            assert!(!a.0.is_empty(), "step {step}: nothing repaired");
-            assert_eq!(a.0, s.0, "{threads} threads, step {step}: updates differ");
-            assert_eq!(a.1, s.1, "{threads} threads, step {step}: revisions differ");
+    // Every method smooths through the memo; Borderland also searches through it.
+    for kind in [
+        RepairKind::Borderland,
+        RepairKind::Dstarlite,
+        RepairKind::Riskastar,
+    ] {
+        let alone = three_changes(fleet(kind, false, 1), &m);
+        for threads in [1, 3] {
+            let shared = three_changes(fleet(kind, true, threads), &m);
+            assert_eq!(alone.len(), shared.len());
+            for (step, (a, s)) in alone.iter().zip(&shared).enumerate() {
+                assert!(!a.0.is_empty(), "{kind:?} step {step}: nothing repaired");
+                assert_eq!(
+                    a.0, s.0,
+                    "{kind:?}, {threads} threads, step {step}: updates"
+                );
+                assert_eq!(
+                    a.1, s.1,
+                    "{kind:?}, {threads} threads, step {step}: revisions"
+                );
+            }
         }
     }
     // The memo was used: replay the first change's repairs with one handed over by hand.
-    let f = fleet(true, 1);
+    let f = fleet(RepairKind::Borderland, true, 1);
     let mut m1 = m.clone();
     let diff = m1.apply(&block(&m1, 18, 4, 4, 26)).unwrap();
     let memo = Arc::new(RepairMemo::new(&m1.grid));
