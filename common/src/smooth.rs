@@ -764,7 +764,7 @@ fn leg_is_clear(grid: &RiskGrid, field: &[u8], path: &DubinsPath, clearance_m: f
             field,
             piece.pose_at(half).point(),
             half + clearance_m.max(0.0),
-        ) || geom::check_piece_with_clearance(grid, piece, clearance_m).is_ok()
+        ) || geom::piece_keeps_clearance(grid, piece, clearance_m)
     })
 }
 

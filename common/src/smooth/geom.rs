@@ -455,25 +455,50 @@ pub(crate) fn check_piece_with_clearance(
     {
         return los::exact_cost(grid, a, b).ok_or((None, a));
     }
-    let (cost, near) = check_piece_near(grid, piece, wants)?;
+    let (cost, near) = check_piece_near(grid, piece, wants, true)?;
     if wants && (near || clearance_m >= 0.9 * grid.cell_size_m()) {
         check_clearance(grid, piece, clearance_m)?;
     }
     Ok(cost)
 }
 
+/// [`check_piece_with_clearance`]'s answer without its cost: whether the piece and its
+/// parallels at `+-clearance_m` touch no no-fly cell and stay on the map. A straight is then
+/// walked once, not once more for its integral.
+pub(crate) fn piece_keeps_clearance(grid: &RiskGrid, piece: &Piece, clearance_m: f64) -> bool {
+    let wants = clearance_m > 0.0;
+    // The field's shortcut passes a straight whose whole reach, ends included, is flyable
+    // and at least three cells inside the map: its integral exists.
+    if let Shape::Line { a, b } = piece.shape
+        && grid.clear_within(
+            grid.clearance_field(),
+            a.lerp(b, 0.5),
+            0.5 * piece.len + clearance_m.max(0.0),
+        )
+    {
+        return true;
+    }
+    let Ok((_, near)) = check_piece_near(grid, piece, wants, false) else {
+        return false;
+    };
+    !(wants && (near || clearance_m >= 0.9 * grid.cell_size_m()))
+        || check_clearance(grid, piece, clearance_m).is_ok()
+}
+
 /// The walk of [`check_piece_with_clearance`] along the piece itself; with `look_around`,
-/// also whether a touched cell is next to a no-fly cell or the map's edge.
+/// also whether a touched cell is next to a no-fly cell or the map's edge. Without
+/// `want_cost` a straight's cost is reported as 0 (its exact integral is a second walk).
 fn check_piece_near(
     grid: &RiskGrid,
     piece: &Piece,
     look_around: bool,
+    want_cost: bool,
 ) -> Result<(f64, bool), (Option<Cell>, Point)> {
     let mut total = 0.0;
     let mut bad: Option<(Option<Cell>, Point)> = None;
     let mut near = false;
     let mut last: Option<Cell> = None;
-    walk(grid, piece, |t| match t {
+    let walked = walk(grid, piece, |t| match t {
         Touch::Cell { cell, at, len } => {
             if grid.is_no_fly(cell) {
                 bad = Some((Some(cell), at));
@@ -496,9 +521,13 @@ fn check_piece_near(
     }
     match piece.shape {
         // Straight walks only list cells; their integral is the line's exact one.
-        Shape::Line { a, b } => los::exact_cost(grid, a, b)
+        Shape::Line { a, b } if want_cost => los::exact_cost(grid, a, b)
             .ok_or((None, a))
             .map(|c| (c, near)),
+        // The integral fails exactly when the walk stops without a cell to blame (an end
+        // off the map by the walk's tolerance).
+        Shape::Line { a, .. } if !walked => Err((None, a)),
+        Shape::Line { .. } => Ok((0.0, near)),
         Shape::Arc { .. } => Ok((total, near)),
     }
 }
@@ -555,7 +584,7 @@ pub(crate) fn check_clearance(
             }
             continue;
         };
-        check_piece_near(grid, &Piece { shape, ..*piece }, false)?;
+        check_piece_near(grid, &Piece { shape, ..*piece }, false, false)?;
     }
     Ok(())
 }
@@ -582,11 +611,49 @@ mod tests {
         clearance_m: f64,
     ) -> Result<f64, (Option<Cell>, Point)> {
         let wants = clearance_m > 0.0;
-        let (cost, near) = check_piece_near(grid, piece, wants)?;
+        let (cost, near) = check_piece_near(grid, piece, wants, true)?;
         if wants && (near || clearance_m >= 0.9 * grid.cell_size_m()) {
             check_clearance(grid, piece, clearance_m)?;
         }
         Ok(cost)
+    }
+
+    /// The cost-free check answers as the costed one, on the pieces of random Dubins legs
+    /// (arcs and straights) among scattered no-fly cells and across the map's edge.
+    #[test]
+    fn the_cost_free_piece_check_answers_as_the_costed_one() {
+        let mut rng = crate::rng::SplitMix64::new(78);
+        let (mut ok, mut err) = (0, 0);
+        for round in 0..2000 {
+            let p = [0.0, 0.003, 0.02, 0.05][round % 4];
+            let grid = crate::grid::scattered_no_fly_grid(&mut rng, (40, 40, 5.0), p, |r| {
+                r.range_f64(0.05, 0.9) as f32
+            });
+            let (a, b) = (
+                random_pose(&mut rng, -2.0, 202.0),
+                random_pose(&mut rng, -2.0, 202.0),
+            );
+            let r = [2.5, 10.0, 40.0][rng.below(3) as usize];
+            let Ok(leg) = DubinsPath::shortest(a, b, r) else {
+                continue;
+            };
+            for piece in pieces(&leg) {
+                for c in [0.0, 0.5, 1.0, 4.0, 30.0] {
+                    let want = check_piece_with_clearance(&grid, &piece, c).is_ok();
+                    assert_eq!(
+                        piece_keeps_clearance(&grid, &piece, c),
+                        want,
+                        "{piece:?} c {c}"
+                    );
+                    if want {
+                        ok += 1;
+                    } else {
+                        err += 1;
+                    }
+                }
+            }
+        }
+        assert!(ok > 1000 && err > 1000, "{ok} clear, {err} not");
     }
 
     /// Straights the clearance field passes get the walk's integral; the rest the walk's
@@ -616,6 +683,7 @@ mod tests {
             for c in [0.0, 0.5, 4.0, 30.0] {
                 let got = check_piece_with_clearance(&grid, &piece, c);
                 assert_eq!(got, check_piece_walked(&grid, &piece, c), "{piece:?} c {c}");
+                assert_eq!(piece_keeps_clearance(&grid, &piece, c), got.is_ok());
                 if let Shape::Line { a, b } = piece.shape
                     && grid.clear_within(grid.clearance_field(), a.lerp(b, 0.5), 0.5 * len + c)
                 {
