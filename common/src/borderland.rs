@@ -35,7 +35,10 @@
 //!
 //! Borderland keeps no state between repairs: the [`BorderlandWorkspace`] only holds reusable
 //! arrays (a [`Searcher`] and two `u32` stamps per cell) so that a repair allocates nothing
-//! in proportion to the map.
+//! in proportion to the map, and, for the repairs of one map change, the change's
+//! [`RepairMemo`] when the caller shares one ([`BorderlandWorkspace::share`]): the local
+//! searches and post-optimized stretches that another UAV's repair already computed on this
+//! grid are taken from it, with the same answers (`crate::memo`).
 
 use std::collections::HashMap;
 use std::sync::Arc;
