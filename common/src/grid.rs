@@ -127,6 +127,34 @@ pub struct RiskGrid {
     /// write. Not part of the value: skipped by serde and by `==`.
     #[serde(skip)]
     clearance: ClearanceCache,
+    /// Which contents these are ([`RiskGrid::stamp`]). Not part of the value either.
+    #[serde(skip)]
+    stamp: Stamp,
+}
+
+/// A number no other grid contents had: a new one at every construction and every write,
+/// kept by a clone (whose contents are the same until it is written). Equal to every other
+/// one, like [`ClearanceCache`].
+#[derive(Debug, Clone)]
+struct Stamp(u64);
+
+impl Stamp {
+    fn fresh() -> Self {
+        static NEXT: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(1);
+        Self(NEXT.fetch_add(1, std::sync::atomic::Ordering::Relaxed))
+    }
+}
+
+impl Default for Stamp {
+    fn default() -> Self {
+        Self::fresh()
+    }
+}
+
+impl PartialEq for Stamp {
+    fn eq(&self, _: &Self) -> bool {
+        true
+    }
 }
 
 /// Cached [`RiskGrid::clearance_field`]. Equal to every other one, so that two grids with
@@ -198,6 +226,7 @@ impl RiskGrid {
             min_flyable: 1.0,
             geo: None,
             clearance: ClearanceCache::default(),
+            stamp: Stamp::fresh(),
         };
         g.recompute_min();
         Ok(g)
@@ -228,6 +257,13 @@ impl RiskGrid {
             }
         }
         self.min_flyable = if m >= NO_FLY { self.r_min } else { m as f64 };
+    }
+
+    /// A number that names these contents: no other grid, and no earlier or later state of
+    /// this one, has it, except a clone not written since. Work computed on a grid may be
+    /// reused on any grid with the same stamp (`crate::memo`).
+    pub fn stamp(&self) -> u64 {
+        self.stamp.0
     }
 
     pub fn with_geo(mut self, geo: Option<GeoRef>) -> Self {
@@ -339,6 +375,7 @@ impl RiskGrid {
         let v = value.max(self.r_min as f32);
         self.cells[i] = v;
         self.clearance = ClearanceCache::default();
+        self.stamp = Stamp::fresh();
         if (v as f64) < self.min_flyable {
             self.min_flyable = v as f64;
         }
@@ -396,6 +433,7 @@ impl RiskGrid {
             }
         }
         self.clearance = ClearanceCache::default();
+        self.stamp = Stamp::fresh();
         self.recompute_min();
         Ok(old)
     }

@@ -13,9 +13,14 @@
 //! unsafe curve in the air.
 //!
 //! The keys are the inputs themselves, compared exactly (cells, the bits of every number,
-//! the full set of cells a search may use), never a hash of them: a shared answer is the
-//! answer the repair would have computed. A memo belongs to one grid; it is created for one
-//! map change and dropped after it, and a repair ignores a memo made for another grid.
+//! the definition of the cells a search may use), never a hash of them: a shared answer is
+//! the answer the repair would have computed. A memo belongs to one grid's contents (its
+//! [`RiskGrid::stamp`]); it is created for one map change and dropped after it, and a repair
+//! ignores a memo made for another grid, or for this grid before a write.
+//!
+//! One difference remains: an answer taken from the memo does not run the search again, so a
+//! repair whose deadline (`Budget::should_stop`) would have cancelled that search gets the
+//! answer instead. Expansion budgets are respected exactly.
 
 use std::collections::HashMap;
 use std::hash::{BuildHasherDefault, Hasher};
@@ -33,6 +38,12 @@ use crate::smooth::Conflict;
 /// that one change over a huge fleet cannot grow it without bound (a Dubins entry is about
 /// 120 bytes with its key).
 const MAX_ENTRIES: usize = 1 << 18;
+
+/// Bytes a memo may hold at most (keys of large areas and long stretches are big): 64 MiB.
+const MAX_BYTES: usize = 64 << 20;
+
+/// Bytes of a table slot besides its key and value (control bytes, spare capacity).
+const SLOT_BYTES: usize = 16;
 
 /// A multiply-rotate hasher with a final avalanche (the keys are our own numbers, so there
 /// is no flooding to defend against; SipHash would cost more than some of the work saved).
@@ -78,24 +89,14 @@ impl Hasher for FastHasher {
 
 type FastMap<K, V> = HashMap<K, V, BuildHasherDefault<FastHasher>>;
 
-/// Which grid a memo belongs to: the address and shape of its risk-costs. The grid is
-/// borrowed, unchanged, for as long as the repairs of one change run.
+/// Which grid contents a memo belongs to: the grid's [`RiskGrid::stamp`], which every write
+/// to the grid replaces.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-struct GridId {
-    values: usize,
-    len: usize,
-    width: u32,
-    cell_size_bits: u64,
-}
+struct GridId(u64);
 
 impl GridId {
     fn of(grid: &RiskGrid) -> Self {
-        Self {
-            values: grid.values().as_ptr() as usize,
-            len: grid.len(),
-            width: grid.width(),
-            cell_size_bits: grid.cell_size_m().to_bits(),
-        }
+        Self(grid.stamp())
     }
 }
 
@@ -176,6 +177,8 @@ pub struct RepairMemo {
     dubins: Mutex<FastMap<DubinsKey, DubinsPath>>,
     legs: Mutex<FastMap<LegKey, Result<f64, Conflict>>>,
     counts: [AtomicU64; 8],
+    /// Bytes of the stored entries ([`Self::memory_bytes`]).
+    bytes: std::sync::atomic::AtomicUsize,
 }
 
 /// Indices into [`RepairMemo::counts`].
@@ -198,10 +201,12 @@ impl RepairMemo {
             dubins: Mutex::default(),
             legs: Mutex::default(),
             counts: Default::default(),
+            bytes: Default::default(),
         }
     }
 
-    /// Whether this memo was made for `grid` (the same risk-costs in memory, same shape).
+    /// Whether this memo was made for `grid` as it is now (the same stamp: the same grid, or
+    /// a clone, with no write since).
     pub fn is_for(&self, grid: &RiskGrid) -> bool {
         self.grid == GridId::of(grid)
     }
@@ -224,33 +229,28 @@ impl RepairMemo {
         self.counts[i].fetch_add(1, Ordering::Relaxed);
     }
 
-    /// Bytes held by the entries (keys and answers), roughly.
+    /// Bytes held by the entries (keys, answers and the tables' slots), as counted when they
+    /// were stored.
     pub fn memory_bytes(&self) -> usize {
-        let s = lock(&self.searches);
-        let p = lock(&self.pieces);
-        let searches: usize = s
-            .iter()
-            .map(|(k, v)| {
-                let region = match &k.region {
-                    RegionKey::Window(_) => 0,
-                    RegionKey::BorderLand {
-                        area,
-                        stretch,
-                        extra,
-                        ..
-                    } => (area.len() + stretch.len() + extra.len()) * 4,
-                };
-                64 + region + v.cells.as_ref().map_or(0, |c| c.len() * 8)
-            })
-            .sum();
-        let pieces: usize = p
-            .iter()
-            .map(|(k, v)| 64 + k.points.len() * 16 + v.as_ref().map_or(0, |p| p.points.len() * 16))
-            .sum();
-        let entry = |key: usize, value: usize| key + value + 8;
-        let dubins = lock(&self.dubins).len() * entry(56, std::mem::size_of::<DubinsPath>());
-        let legs = lock(&self.legs).len() * entry(72, std::mem::size_of::<Result<f64, Conflict>>());
-        searches + pieces + dubins + legs
+        self.bytes.load(Ordering::Relaxed)
+    }
+
+    /// Stores an entry of about `size` bytes unless its table is full ([`MAX_ENTRIES`]) or
+    /// the memo holds [`MAX_BYTES`] already.
+    fn insert<K: std::hash::Hash + Eq, V>(
+        &self,
+        m: &Mutex<FastMap<K, V>>,
+        k: K,
+        v: V,
+        size: usize,
+    ) {
+        let mut t = lock(m);
+        if t.len() < MAX_ENTRIES
+            && self.bytes.load(Ordering::Relaxed) + size <= MAX_BYTES
+            && t.insert(k, v).is_none()
+        {
+            self.bytes.fetch_add(size, Ordering::Relaxed);
+        }
     }
 
     /// The stored answer of the search from `start` to `goal` with `plan` over `region`, if it
@@ -285,10 +285,27 @@ impl RepairMemo {
         answer: SearchAnswer,
     ) {
         self.count(SEARCH_RUNS);
-        insert(
+        let region_bytes = match &region {
+            RegionKey::Window(_) => 0,
+            RegionKey::BorderLand {
+                area,
+                stretch,
+                extra,
+                ..
+            } => 4 * (area.len() + stretch.len() + extra.len()),
+        };
+        let size = std::mem::size_of::<(SearchKey, SearchAnswer)>()
+            + SLOT_BYTES
+            + region_bytes
+            + answer
+                .cells
+                .as_ref()
+                .map_or(0, |c| c.len() * std::mem::size_of::<Cell>());
+        self.insert(
             &self.searches,
             search_key(start, goal, plan, region),
             answer,
+            size,
         );
     }
 
@@ -320,7 +337,10 @@ impl RepairMemo {
         }
         let v = compute();
         self.count(PIECE_RUNS);
-        insert(&self.pieces, key, v.clone());
+        let size = std::mem::size_of::<(PieceKey, Option<Polyline>)>()
+            + SLOT_BYTES
+            + 16 * (key.points.len() + v.as_ref().map_or(0, |p| p.points.len()));
+        self.insert(&self.pieces, key, v.clone(), size);
         (v, false)
     }
 
@@ -348,7 +368,8 @@ impl RepairMemo {
         }
         let p = solve()?;
         self.count(DUBINS_RUNS);
-        insert(&self.dubins, key, p);
+        let size = std::mem::size_of::<(DubinsKey, DubinsPath)>() + SLOT_BYTES;
+        self.insert(&self.dubins, key, p, size);
         Ok(p)
     }
 
@@ -385,7 +406,8 @@ impl RepairMemo {
         }
         let r = check();
         self.count(LEG_RUNS);
-        insert(&self.legs, key, r);
+        let size = std::mem::size_of::<(LegKey, Result<f64, Conflict>)>() + SLOT_BYTES;
+        self.insert(&self.legs, key, r, size);
         r
     }
 }
@@ -404,14 +426,6 @@ fn search_key(start: Cell, goal: Cell, plan: &PlanOptions, region: RegionKey) ->
             plan.ra_weight.to_bits(),
         ),
         region,
-    }
-}
-
-/// Stores an entry unless the table is full ([`MAX_ENTRIES`]).
-fn insert<K: std::hash::Hash + Eq, V>(m: &Mutex<FastMap<K, V>>, k: K, v: V) {
-    let mut t = lock(m);
-    if t.len() < MAX_ENTRIES {
-        t.insert(k, v);
     }
 }
 
@@ -477,13 +491,44 @@ mod tests {
 
     #[test]
     fn a_full_table_answers_what_it_holds_and_stores_no_more() {
+        let grid = RiskGrid::uniform(4, 4, 5.0, 0.2).unwrap();
+        // Full by count.
+        let memo = RepairMemo::new(&grid);
         let m: Mutex<FastMap<u64, u64>> = Mutex::default();
         for k in 0..(MAX_ENTRIES as u64 + 10) {
-            insert(&m, k, k);
+            memo.insert(&m, k, k, 1);
         }
-        let t = lock(&m);
-        assert_eq!(t.len(), MAX_ENTRIES);
-        assert_eq!(t.get(&5), Some(&5));
-        assert_eq!(t.get(&(MAX_ENTRIES as u64 + 5)), None);
+        {
+            let t = lock(&m);
+            assert_eq!(t.len(), MAX_ENTRIES);
+            assert_eq!(t.get(&5), Some(&5));
+            assert_eq!(t.get(&(MAX_ENTRIES as u64 + 5)), None);
+        }
+        assert_eq!(memo.memory_bytes(), MAX_ENTRIES);
+        // Full by bytes.
+        let memo = RepairMemo::new(&grid);
+        let m: Mutex<FastMap<u64, u64>> = Mutex::default();
+        for k in 0..100u64 {
+            memo.insert(&m, k, k, MAX_BYTES / 10);
+        }
+        assert_eq!(lock(&m).len(), 10);
+        assert_eq!(memo.memory_bytes(), 10 * (MAX_BYTES / 10));
+    }
+
+    #[test]
+    fn a_memo_is_for_its_grid_until_the_grid_is_written() {
+        let mut grid = RiskGrid::uniform(10, 10, 5.0, 0.2).unwrap();
+        let memo = RepairMemo::new(&grid);
+        assert!(memo.is_for(&grid));
+        // A clone has the same contents until it is written.
+        let mut twin = grid.clone();
+        assert!(memo.is_for(&twin));
+        twin.set(Cell::new(1, 1), 0.2).unwrap();
+        assert!(!memo.is_for(&twin) && memo.is_for(&grid));
+        // The same values built again are other contents as far as the memo knows.
+        let again = RiskGrid::new(10, 10, 5.0, grid.r_min(), grid.values().to_vec()).unwrap();
+        assert!(!memo.is_for(&again));
+        grid.write_rect(0, 0, 1, 1, &[1.0]).unwrap();
+        assert!(!memo.is_for(&grid));
     }
 }

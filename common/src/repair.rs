@@ -104,7 +104,8 @@ pub struct RepairReport {
     /// of being computed again ([`crate::memo::RepairMemo`]).
     #[serde(default)]
     pub shared: u64,
-    /// Cells visited outside searches (flood fill of areas, border-land rings, escapes).
+    /// Cells visited outside searches (flood fill of areas, border-land rings, escapes). A
+    /// search answered from the map change's memo builds no rings, so they are not counted.
     pub cells_visited: u64,
     /// Cost of the old path (from the position on) on the new map; when it now touches a
     /// no-fly cell `old_path_valid` is false and the cost counts such cells at 1.

@@ -199,7 +199,7 @@ fn shared_repairs_and_smoothing_equal_those_done_alone() {
 }
 
 #[test]
-fn a_memo_made_for_another_grid_is_not_used() {
+fn a_memo_kept_across_a_change_is_not_used() {
     let mut rng = SplitMix64::new(7);
     let g0 = street_grid(&mut rng);
     let s = flyable_in(&mut rng, &g0, (0, 8), (8, 22));
@@ -207,11 +207,29 @@ fn a_memo_made_for_another_grid_is_not_used() {
     let gp = plan(&g0, s, t, &PlanOptions::default(), &Budget::unlimited()).unwrap();
     let pts = post_optimize(&g0, &gp.waypoints(&g0), LosCost::Exact).points;
     let mut map = VersionedMap::new(g0, 1, 0);
+    // A memo made before the change, kept (wrongly) after it: the change wrote the grid in
+    // place, and the memo must not answer for its new contents.
+    let memo = Arc::new(RepairMemo::new(&map.grid));
+    let before = map.grid.clone();
     let diff = map.apply(&street_block(&mut rng, &map)).unwrap();
-    // The same values in another grid: a memo of this one must not answer for the other.
-    let other = map.grid.clone();
-    let memo = Arc::new(RepairMemo::new(&other));
-    assert!(memo.is_for(&other) && !memo.is_for(&map.grid));
+    assert!(memo.is_for(&before) && !memo.is_for(&map.grid));
+    // Fill it on the old contents, so that a wrong use would find answers.
+    let mut ws = BorderlandWorkspace::new();
+    ws.share(Some(memo.clone()));
+    for _ in 0..2 {
+        borderland::repair(
+            &mut ws,
+            &before,
+            &diff,
+            &CurrentPath::new(pts.clone()),
+            t,
+            &RepairOptions::default(),
+            &Budget::unlimited(),
+        )
+        .unwrap();
+    }
+    let filled = memo.stats();
+    assert!(filled.search_hits > 0, "{filled:?}");
     let mut ws = BorderlandWorkspace::new();
     ws.share(Some(memo.clone()));
     let path = CurrentPath::new(pts);
@@ -238,6 +256,7 @@ fn a_memo_made_for_another_grid_is_not_used() {
     .unwrap();
     assert_eq!(with, alone);
     assert_eq!(with.report.shared, 0);
+    assert_eq!(memo.stats(), filled, "the memo was used on other contents");
     let sopts = SmoothOptions {
         turn_radius_m: 10.0,
         min_turn_radius_m: 2.5,
@@ -248,7 +267,7 @@ fn a_memo_made_for_another_grid_is_not_used() {
         smooth_path_shared(&map.grid, pts, &sopts, &tuning, Some(&memo)),
         smooth_path_with(&map.grid, pts, &sopts, &tuning)
     );
-    assert_eq!(memo.stats(), MemoStats::default(), "the memo was touched");
+    assert_eq!(memo.stats(), filled, "the memo was used on other contents");
 }
 
 /// Two UAVs whose stretches start and end in the same cells round the same area, but whose
@@ -310,4 +329,49 @@ fn stretches_with_the_same_ends_through_other_cells_get_their_own_answers() {
     // The two questions had different answers, and the straight one was asked twice.
     assert_ne!(answers[0], answers[1]);
     assert!(memo.stats().search_hits >= 1, "{:?}", memo.stats());
+}
+
+/// A repair that ran out of expansions stores nothing that a later repair with a larger
+/// budget could take for an answer, and a stored answer is not given to a repair whose
+/// budget would not have covered it.
+#[test]
+fn budgets_are_respected_by_shared_answers() {
+    let mut rng = SplitMix64::new(5);
+    let g0 = street_grid(&mut rng);
+    let s = flyable_in(&mut rng, &g0, (0, 8), (8, 22));
+    let t = flyable_in(&mut rng, &g0, (52, 60), (8, 22));
+    let gp = plan(&g0, s, t, &PlanOptions::default(), &Budget::unlimited()).unwrap();
+    let path = CurrentPath::new(post_optimize(&g0, &gp.waypoints(&g0), LosCost::Exact).points);
+    let mut map = VersionedMap::new(g0, 1, 0);
+    let diff = map.apply(&street_block(&mut rng, &map)).unwrap();
+    let g = &map.grid;
+    let opts = RepairOptions::default();
+    let alone = |budget: &Budget| {
+        borderland::repair(
+            &mut BorderlandWorkspace::new(),
+            g,
+            &diff,
+            &path,
+            t,
+            &opts,
+            budget,
+        )
+    };
+    let full = alone(&Budget::unlimited()).unwrap();
+    assert!(full.report.expanded > 4, "{:?}", full.report);
+    let tight = Budget::expansions(full.report.expanded / 2);
+    let memo = Arc::new(RepairMemo::new(g));
+    let mut ws = BorderlandWorkspace::new();
+    ws.share(Some(memo.clone()));
+    let mut shared =
+        |budget: &Budget| borderland::repair(&mut ws, g, &diff, &path, t, &opts, budget);
+    // Out of budget first, alone and shared alike.
+    assert_eq!(shared(&tight), alone(&tight));
+    // Then with all it needs, and again from the memo.
+    assert_eq!(shared(&Budget::unlimited()).unwrap().path, full.path);
+    let again = shared(&Budget::unlimited()).unwrap();
+    assert_eq!(again.path, full.path);
+    assert!(again.report.shared > 0, "{:?}", again.report);
+    // A stored answer that needed more than the budget is not given.
+    assert_eq!(shared(&tight), alone(&tight));
 }

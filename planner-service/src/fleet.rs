@@ -25,7 +25,7 @@ use std::sync::{Arc, Mutex};
 use common::delta::{DiffMap, VersionedMap};
 use common::dstar_lite::DStarLite;
 use common::grid::{Cell, Point, RiskGrid};
-use common::memo::RepairMemo;
+use common::memo::{MemoStats, RepairMemo};
 use common::path::Polyline;
 use common::repair::{
     self as repair, CurrentPath, Outcome, RepairContext, RepairError, RepairMethod, RepairOptions,
@@ -331,6 +331,8 @@ pub struct Fleet {
     next_revision: u64,
     /// One per repair thread, created at the first map change that needs it.
     workspaces: Vec<RepairWorkspace>,
+    /// What the last map change's repairs shared ([`Fleet::last_shared`]).
+    last_shared: Option<MemoStats>,
 }
 
 /// One UAV's part of a map change, prepared under `&mut Fleet` and run on any repair thread.
@@ -382,7 +384,14 @@ impl Fleet {
             uavs: BTreeMap::new(),
             next_revision: revision_base + 1,
             workspaces: Vec::new(),
+            last_shared: None,
         }
+    }
+
+    /// How much the repairs of the last map change shared through its memo (`None` before
+    /// the first change, or with [`FleetConfig::share_repairs`] off).
+    pub fn last_shared(&self) -> Option<MemoStats> {
+        self.last_shared
     }
 
     pub fn len(&self) -> usize {
@@ -729,6 +738,7 @@ impl Fleet {
         for ws in &mut self.workspaces[..threads] {
             ws.ctx.borderland.share(None);
         }
+        self.last_shared = memo.as_ref().map(|m| m.stats());
         if let Some(m) = &memo {
             let s = m.stats();
             tracing::debug!(

@@ -411,46 +411,21 @@ fn shared_repairs_equal_unshared_ones() {
             }
         }
     }
-    // The memo was used: replay the first change's repairs with one handed over by hand.
-    let f = fleet(RepairKind::Borderland, true, 1);
+    // The memo was used by the fleet's own repairs of the first change (three threads).
+    let mut f = fleet(RepairKind::Borderland, true, 3);
     let mut m1 = m.clone();
     let diff = m1.apply(&block(&m1, 18, 4, 4, 26)).unwrap();
-    let memo = Arc::new(RepairMemo::new(&m1.grid));
-    let mut ws = RepairWorkspace::default();
-    ws.ctx.borderland.share(Some(memo.clone()));
     let mut repaired = 0;
-    let ids: Vec<UavId> = f.uavs.keys().cloned().collect();
-    for id in &ids {
-        let u = &f.uavs[id];
-        let Some(held) = u.held.as_ref() else {
-            continue;
-        };
-        let job = Job {
-            id,
-            held,
-            state: u.state.as_ref(),
-            encoding: u.encoding,
-            dstar: Mutex::new(None),
-        };
-        let mut dstar = None;
-        repaired += map_change_one(
-            &f.cfg,
-            &mut ws,
-            &mut dstar,
-            &m1,
-            &diff,
-            &job,
-            &At(1.0),
-            Attempt::First,
-        )
-        .is_some() as usize;
-    }
-    let st = memo.stats();
+    f.on_map_change_with(&m1, &diff, &At(1.0), &mut |_, _| repaired += 1);
+    let st = f.last_shared().expect("sharing is on");
     assert!(repaired > 10, "{repaired} repaired");
     assert!(st.search_hits > 0 && st.search_runs > 0, "{st:?}");
     // These UAVs fly rows of their own, so they share little (no leg checks at all); the
     // memo's tests in `common` cover UAVs on one street.
     assert!(st.dubins_hits > 0 && st.dubins_runs > 0, "{st:?}");
+    let mut off = fleet(RepairKind::Borderland, false, 3);
+    off.on_map_change_with(&m1, &diff, &At(1.0), &mut |_, _| {});
+    assert_eq!(off.last_shared(), None);
 }
 
 #[test]
