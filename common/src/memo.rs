@@ -163,7 +163,8 @@ pub struct MemoStats {
     pub leg_runs: u64,
 }
 
-/// Answers shared by the Borderland repairs of one map change, across UAVs and threads.
+/// Answers shared by the repairs of one map change (Borderland's searches and stretches, and
+/// the smoothing after every method's repair), across UAVs and threads.
 ///
 /// Create one per map change with the grid the repairs run on
 /// ([`crate::borderland::BorderlandWorkspace::share`] hands it to a workspace) and drop it
