@@ -145,6 +145,8 @@ struct PieceKey {
 type DubinsKey = [u64; 7];
 /// A leg check: the leg (start pose, radius, word, lengths) and the clearance, as bits.
 type LegKey = [u64; 9];
+/// A leg's deviation from a chord: the leg (as in [`LegKey`]) and the chord's ends, as bits.
+type DeviationKey = [u64; 12];
 
 /// How much a memo shared (see [`RepairMemo::stats`]).
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
@@ -161,6 +163,9 @@ pub struct MemoStats {
     /// Exact leg checks (risk integral and clearance) taken from the memo, and run.
     pub leg_hits: u64,
     pub leg_runs: u64,
+    /// Legs' largest distances from their chords taken from the memo, and measured.
+    pub deviation_hits: u64,
+    pub deviation_runs: u64,
 }
 
 /// Answers shared by the repairs of one map change (Borderland's searches and stretches, and
@@ -177,7 +182,8 @@ pub struct RepairMemo {
     pieces: Mutex<FastMap<PieceKey, Option<Polyline>>>,
     dubins: Mutex<FastMap<DubinsKey, DubinsPath>>,
     legs: Mutex<FastMap<LegKey, Result<f64, Conflict>>>,
-    counts: [AtomicU64; 8],
+    deviations: Mutex<FastMap<DeviationKey, f64>>,
+    counts: [AtomicU64; 10],
     /// Bytes of the stored entries ([`Self::memory_bytes`]).
     bytes: std::sync::atomic::AtomicUsize,
 }
@@ -191,6 +197,8 @@ const DUBINS_HITS: usize = 4;
 const DUBINS_RUNS: usize = 5;
 const LEG_HITS: usize = 6;
 const LEG_RUNS: usize = 7;
+const DEVIATION_HITS: usize = 8;
+const DEVIATION_RUNS: usize = 9;
 
 impl RepairMemo {
     /// An empty memo for the repairs that run on `grid`.
@@ -201,6 +209,7 @@ impl RepairMemo {
             pieces: Mutex::default(),
             dubins: Mutex::default(),
             legs: Mutex::default(),
+            deviations: Mutex::default(),
             counts: Default::default(),
             bytes: Default::default(),
         }
@@ -223,6 +232,8 @@ impl RepairMemo {
             dubins_runs: c(DUBINS_RUNS),
             leg_hits: c(LEG_HITS),
             leg_runs: c(LEG_RUNS),
+            deviation_hits: c(DEVIATION_HITS),
+            deviation_runs: c(DEVIATION_RUNS),
         }
     }
 
@@ -382,23 +393,16 @@ impl RepairMemo {
         clearance_m: f64,
         check: impl FnOnce() -> Result<f64, Conflict>,
     ) -> Result<f64, Conflict> {
-        let word = match leg.word {
-            Word::LSL => 0,
-            Word::LSR => 1,
-            Word::RSL => 2,
-            Word::RSR => 3,
-            Word::RLR => 4,
-            Word::LRL => 5,
-        };
+        let l = leg_bits(leg);
         let key: LegKey = [
-            leg.start.x_m.to_bits(),
-            leg.start.y_m.to_bits(),
-            leg.start.heading_rad.to_bits(),
-            leg.radius_m.to_bits(),
-            word,
-            leg.lengths_m[0].to_bits(),
-            leg.lengths_m[1].to_bits(),
-            leg.lengths_m[2].to_bits(),
+            l[0],
+            l[1],
+            l[2],
+            l[3],
+            l[4],
+            l[5],
+            l[6],
+            l[7],
             clearance_m.to_bits(),
         ];
         if let Some(r) = lock(&self.legs).get(&key) {
@@ -411,6 +415,62 @@ impl RepairMemo {
         self.insert(&self.legs, key, r, size);
         r
     }
+
+    /// The largest distance from `leg` to the chord `a -> b`, or `measure()`'s, stored.
+    pub(crate) fn leg_deviation(
+        &self,
+        leg: &DubinsPath,
+        a: Point,
+        b: Point,
+        measure: impl FnOnce() -> f64,
+    ) -> f64 {
+        let l = leg_bits(leg);
+        let key: DeviationKey = [
+            l[0],
+            l[1],
+            l[2],
+            l[3],
+            l[4],
+            l[5],
+            l[6],
+            l[7],
+            a.x_m.to_bits(),
+            a.y_m.to_bits(),
+            b.x_m.to_bits(),
+            b.y_m.to_bits(),
+        ];
+        if let Some(d) = lock(&self.deviations).get(&key) {
+            self.count(DEVIATION_HITS);
+            return *d;
+        }
+        let d = measure();
+        self.count(DEVIATION_RUNS);
+        let size = std::mem::size_of::<(DeviationKey, f64)>() + SLOT_BYTES;
+        self.insert(&self.deviations, key, d, size);
+        d
+    }
+}
+
+/// A leg as bits: start pose, radius, word, the three lengths.
+fn leg_bits(leg: &DubinsPath) -> [u64; 8] {
+    let word = match leg.word {
+        Word::LSL => 0,
+        Word::LSR => 1,
+        Word::RSL => 2,
+        Word::RSR => 3,
+        Word::RLR => 4,
+        Word::LRL => 5,
+    };
+    [
+        leg.start.x_m.to_bits(),
+        leg.start.y_m.to_bits(),
+        leg.start.heading_rad.to_bits(),
+        leg.radius_m.to_bits(),
+        word,
+        leg.lengths_m[0].to_bits(),
+        leg.lengths_m[1].to_bits(),
+        leg.lengths_m[2].to_bits(),
+    ]
 }
 
 fn search_key(start: Cell, goal: Cell, plan: &PlanOptions, region: RegionKey) -> SearchKey {

@@ -768,6 +768,14 @@ fn leg_is_clear(grid: &RiskGrid, field: &[u8], path: &DubinsPath, clearance_m: f
     })
 }
 
+/// [`leg_deviation`], from the memo when there is one.
+fn shared_leg_deviation(memo: Option<&RepairMemo>, path: &DubinsPath, a: Point, b: Point) -> f64 {
+    match memo {
+        Some(m) => m.leg_deviation(path, a, b, || leg_deviation(path, a, b)),
+        None => leg_deviation(path, a, b),
+    }
+}
+
 /// [`leg_check`], from the memo when there is one.
 fn shared_leg_check(
     memo: Option<&RepairMemo>,
@@ -948,7 +956,7 @@ impl Smoother<'_> {
         match shared_leg_check(self.memo, self.grid, path, self.tuning.clearance_m) {
             Err(c) => State::Bad(Failure::Conflict(c)),
             Ok(cost) => {
-                let dev = leg_deviation(path, self.wps[j].p, self.wps[j + 1].p);
+                let dev = shared_leg_deviation(self.memo, path, self.wps[j].p, self.wps[j + 1].p);
                 if dev > self.cap {
                     State::Bad(Failure::Deviation { dev, cost })
                 } else {
@@ -1706,7 +1714,7 @@ fn splice(
     for (leg, _) in kept_pre.iter().chain(&kept_suf) {
         cost += shared_leg_check(memo, grid, leg, tuning.clearance_m).ok()?;
         let end = leg.endpoint().point();
-        if leg_deviation(leg, leg.start.point(), end) > cap {
+        if shared_leg_deviation(memo, leg, leg.start.point(), end) > cap {
             over_cap_legs += 1;
         }
     }

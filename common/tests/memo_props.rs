@@ -86,6 +86,8 @@ fn add(total: &mut MemoStats, s: MemoStats) {
     total.dubins_runs += s.dubins_runs;
     total.leg_hits += s.leg_hits;
     total.leg_runs += s.leg_runs;
+    total.deviation_hits += s.deviation_hits;
+    total.deviation_runs += s.deviation_runs;
 }
 
 #[test]
@@ -196,6 +198,7 @@ fn shared_repairs_and_smoothing_equal_those_done_alone() {
     assert!(total.piece_hits > 10, "{total:?}");
     assert!(total.dubins_hits > 1000, "{total:?}");
     assert!(total.leg_hits > 100, "{total:?}");
+    assert!(total.deviation_hits > 100, "{total:?}");
 }
 
 #[test]

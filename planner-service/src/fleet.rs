@@ -750,6 +750,8 @@ impl Fleet {
                 dubins_runs = s.dubins_runs,
                 leg_hits = s.leg_hits,
                 leg_runs = s.leg_runs,
+                deviation_hits = s.deviation_hits,
+                deviation_runs = s.deviation_runs,
                 memo_bytes = m.memory_bytes(),
                 "shared repair work of this change"
             );
