@@ -89,17 +89,6 @@ impl Hasher for FastHasher {
 
 type FastMap<K, V> = HashMap<K, V, BuildHasherDefault<FastHasher>>;
 
-/// Which grid contents a memo belongs to: the grid's [`RiskGrid::stamp`], which every write
-/// to the grid replaces.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-struct GridId(u64);
-
-impl GridId {
-    fn of(grid: &RiskGrid) -> Self {
-        Self(grid.stamp())
-    }
-}
-
 /// The cells a local search may use, exactly.
 #[derive(Debug, Clone, PartialEq, Eq, Hash)]
 pub(crate) enum RegionKey {
@@ -144,9 +133,9 @@ struct PieceKey {
 /// A Dubins problem: both poses and the radius, as bits.
 type DubinsKey = [u64; 7];
 /// A leg check: the leg (start pose, radius, word, lengths) and the clearance, as bits.
-type LegKey = [u64; 9];
+type LegKey = ([u64; 8], u64);
 /// A leg's deviation from a chord: the leg (as in [`LegKey`]) and the chord's ends, as bits.
-type DeviationKey = [u64; 12];
+type DeviationKey = ([u64; 8], [u64; 4]);
 
 /// How much a memo shared (see [`RepairMemo::stats`]).
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
@@ -177,7 +166,8 @@ pub struct MemoStats {
 /// at the same moment may both compute it, and get the same answer.
 #[derive(Debug)]
 pub struct RepairMemo {
-    grid: GridId,
+    /// The [`RiskGrid::stamp`] of the contents it was made for.
+    stamp: u64,
     searches: Mutex<FastMap<SearchKey, SearchAnswer>>,
     pieces: Mutex<FastMap<PieceKey, Option<Polyline>>>,
     dubins: Mutex<FastMap<DubinsKey, DubinsPath>>,
@@ -204,7 +194,7 @@ impl RepairMemo {
     /// An empty memo for the repairs that run on `grid`.
     pub fn new(grid: &RiskGrid) -> Self {
         Self {
-            grid: GridId::of(grid),
+            stamp: grid.stamp(),
             searches: Mutex::default(),
             pieces: Mutex::default(),
             dubins: Mutex::default(),
@@ -218,7 +208,7 @@ impl RepairMemo {
     /// Whether this memo was made for `grid` as it is now (the same stamp: the same grid, or
     /// a clone, with no write since).
     pub fn is_for(&self, grid: &RiskGrid) -> bool {
-        self.grid == GridId::of(grid)
+        self.stamp == grid.stamp()
     }
 
     pub fn stats(&self) -> MemoStats {
@@ -343,17 +333,13 @@ impl RepairMemo {
             clearance_bits: clearance_m.to_bits(),
             post_optimize,
         };
-        if let Some(v) = lock(&self.pieces).get(&key) {
-            self.count(PIECE_HITS);
-            return (v.clone(), true);
-        }
-        let v = compute();
-        self.count(PIECE_RUNS);
-        let size = std::mem::size_of::<(PieceKey, Option<Polyline>)>()
-            + SLOT_BYTES
-            + 16 * (key.points.len() + v.as_ref().map_or(0, |p| p.points.len()));
-        self.insert(&self.pieces, key, v.clone(), size);
-        (v, false)
+        let key_bytes = 16 * key.points.len();
+        let extra =
+            |v: &Option<Polyline>| key_bytes + 16 * v.as_ref().map_or(0, |p| p.points.len());
+        self.get_or_store(&self.pieces, (PIECE_HITS, PIECE_RUNS), key, extra, || {
+            Some(compute())
+        })
+        .expect("the computation always gives a value")
     }
 
     /// The shortest Dubins path from `qa` to `qb` with radius `radius_m`, or `solve()`'s,
@@ -374,15 +360,19 @@ impl RepairMemo {
             qb.heading_rad.to_bits(),
             radius_m.to_bits(),
         ];
-        if let Some(p) = lock(&self.dubins).get(&key) {
-            self.count(DUBINS_HITS);
-            return Ok(*p);
+        let mut failed = None;
+        let got = self.get_or_store(
+            &self.dubins,
+            (DUBINS_HITS, DUBINS_RUNS),
+            key,
+            |_| 0,
+            || solve().map_err(|e| failed = Some(e)).ok(),
+        );
+        match (got, failed) {
+            (Some((p, _)), _) => Ok(p),
+            (None, Some(e)) => Err(e),
+            (None, None) => unreachable!("no value without an error"),
         }
-        let p = solve()?;
-        self.count(DUBINS_RUNS);
-        let size = std::mem::size_of::<(DubinsKey, DubinsPath)>() + SLOT_BYTES;
-        self.insert(&self.dubins, key, p, size);
-        Ok(p)
     }
 
     /// The exact check of `leg` with its parallels at `clearance_m` (its risk integral, or
@@ -393,27 +383,16 @@ impl RepairMemo {
         clearance_m: f64,
         check: impl FnOnce() -> Result<f64, Conflict>,
     ) -> Result<f64, Conflict> {
-        let l = leg_bits(leg);
-        let key: LegKey = [
-            l[0],
-            l[1],
-            l[2],
-            l[3],
-            l[4],
-            l[5],
-            l[6],
-            l[7],
-            clearance_m.to_bits(),
-        ];
-        if let Some(r) = lock(&self.legs).get(&key) {
-            self.count(LEG_HITS);
-            return *r;
-        }
-        let r = check();
-        self.count(LEG_RUNS);
-        let size = std::mem::size_of::<(LegKey, Result<f64, Conflict>)>() + SLOT_BYTES;
-        self.insert(&self.legs, key, r, size);
-        r
+        let key: LegKey = (leg_bits(leg), clearance_m.to_bits());
+        self.get_or_store(
+            &self.legs,
+            (LEG_HITS, LEG_RUNS),
+            key,
+            |_| 0,
+            || Some(check()),
+        )
+        .expect("the check always gives a value")
+        .0
     }
 
     /// The largest distance from `leg` to the chord `a -> b`, or `measure()`'s, stored.
@@ -424,30 +403,43 @@ impl RepairMemo {
         b: Point,
         measure: impl FnOnce() -> f64,
     ) -> f64 {
-        let l = leg_bits(leg);
-        let key: DeviationKey = [
-            l[0],
-            l[1],
-            l[2],
-            l[3],
-            l[4],
-            l[5],
-            l[6],
-            l[7],
+        let chord = [
             a.x_m.to_bits(),
             a.y_m.to_bits(),
             b.x_m.to_bits(),
             b.y_m.to_bits(),
         ];
-        if let Some(d) = lock(&self.deviations).get(&key) {
-            self.count(DEVIATION_HITS);
-            return *d;
+        let key: DeviationKey = (leg_bits(leg), chord);
+        let got = self.get_or_store(
+            &self.deviations,
+            (DEVIATION_HITS, DEVIATION_RUNS),
+            key,
+            |_| 0,
+            || Some(measure()),
+        );
+        got.expect("the measure always gives a value").0
+    }
+
+    /// The value stored under `key` in `table`, or `compute()`'s, stored when there is one,
+    /// with whether it came from the table; `hit_run` names the two counters and `extra`
+    /// the bytes a value holds beyond the entry itself (heap parts, the key's included).
+    fn get_or_store<K: std::hash::Hash + Eq, V: Clone>(
+        &self,
+        table: &Mutex<FastMap<K, V>>,
+        (hit, run): (usize, usize),
+        key: K,
+        extra: impl Fn(&V) -> usize,
+        compute: impl FnOnce() -> Option<V>,
+    ) -> Option<(V, bool)> {
+        if let Some(v) = lock(table).get(&key) {
+            self.count(hit);
+            return Some((v.clone(), true));
         }
-        let d = measure();
-        self.count(DEVIATION_RUNS);
-        let size = std::mem::size_of::<(DeviationKey, f64)>() + SLOT_BYTES;
-        self.insert(&self.deviations, key, d, size);
-        d
+        let v = compute()?;
+        self.count(run);
+        let size = std::mem::size_of::<(K, V)>() + SLOT_BYTES + extra(&v);
+        self.insert(table, key, v.clone(), size);
+        Some((v, false))
     }
 }
 

@@ -136,26 +136,12 @@ fn shared_repairs_and_smoothing_equal_those_done_alone() {
             let len: f64 = pts.windows(2).map(|w| w[0].dist(w[1])).sum();
             let (seg, pos) = point_at_length(pts, len * rng.range_f64(0.0, 0.2));
             let path = CurrentPath::new(pts.clone()).from_position(seg, pos);
-            let alone = borderland::repair(
-                &mut BorderlandWorkspace::new(),
-                g1,
-                &diff,
-                &path,
-                *goal,
-                &opts,
-                &Budget::unlimited(),
-            )
-            .unwrap();
-            let with = borderland::repair(
-                &mut shared_ws[i % 2],
-                g1,
-                &diff,
-                &path,
-                *goal,
-                &opts,
-                &Budget::unlimited(),
-            )
-            .unwrap();
+            let repair_in = |ws: &mut BorderlandWorkspace| {
+                borderland::repair(ws, g1, &diff, &path, *goal, &opts, &Budget::unlimited())
+                    .unwrap()
+            };
+            let alone = repair_in(&mut BorderlandWorkspace::new());
+            let with = repair_in(&mut shared_ws[i % 2]);
             assert_eq!(alone.path, with.path, "seed {seed}, UAV {i}");
             assert_eq!(
                 answer_of(&alone.report),
