@@ -443,32 +443,28 @@ pub(crate) fn check_piece_with_clearance(
     piece: &Piece,
     clearance_m: f64,
 ) -> Result<f64, (Option<Cell>, Point)> {
-    let wants = clearance_m > 0.0;
-    // A straight whose reach (and its parallels') is all flyable by the clearance field
-    // touches no no-fly cell: only its integral is computed.
-    if let Shape::Line { a, b } = piece.shape
-        && grid.clear_within(
-            grid.clearance_field(),
-            a.lerp(b, 0.5),
-            0.5 * piece.len + clearance_m.max(0.0),
-        )
-    {
-        return los::exact_cost(grid, a, b).ok_or((None, a));
-    }
-    let (cost, near) = check_piece_near(grid, piece, wants, true)?;
-    if wants && (near || clearance_m >= 0.9 * grid.cell_size_m()) {
-        check_clearance(grid, piece, clearance_m)?;
-    }
-    Ok(cost)
+    check_piece(grid, piece, clearance_m, true)
 }
 
 /// [`check_piece_with_clearance`]'s answer without its cost: whether the piece and its
 /// parallels at `+-clearance_m` touch no no-fly cell and stay on the map. A straight is then
 /// walked once, not once more for its integral.
 pub(crate) fn piece_keeps_clearance(grid: &RiskGrid, piece: &Piece, clearance_m: f64) -> bool {
+    check_piece(grid, piece, clearance_m, false).is_ok()
+}
+
+/// [`check_piece_with_clearance`], its cost computed only with `want_cost` (else a
+/// straight's is 0).
+fn check_piece(
+    grid: &RiskGrid,
+    piece: &Piece,
+    clearance_m: f64,
+    want_cost: bool,
+) -> Result<f64, (Option<Cell>, Point)> {
     let wants = clearance_m > 0.0;
-    // The field's shortcut passes a straight whose whole reach, ends included, is flyable
-    // and at least three cells inside the map: its integral exists.
+    // A straight whose reach (and its parallels') is all flyable by the clearance field
+    // touches no no-fly cell: only its integral is computed. That reach, ends included, lies
+    // at least three cells inside the map, so the integral exists.
     if let Shape::Line { a, b } = piece.shape
         && grid.clear_within(
             grid.clearance_field(),
@@ -476,13 +472,17 @@ pub(crate) fn piece_keeps_clearance(grid: &RiskGrid, piece: &Piece, clearance_m:
             0.5 * piece.len + clearance_m.max(0.0),
         )
     {
-        return true;
+        return if want_cost {
+            los::exact_cost(grid, a, b).ok_or((None, a))
+        } else {
+            Ok(0.0)
+        };
     }
-    let Ok((_, near)) = check_piece_near(grid, piece, wants, false) else {
-        return false;
-    };
-    !(wants && (near || clearance_m >= 0.9 * grid.cell_size_m()))
-        || check_clearance(grid, piece, clearance_m).is_ok()
+    let (cost, near) = check_piece_near(grid, piece, wants, want_cost)?;
+    if wants && (near || clearance_m >= 0.9 * grid.cell_size_m()) {
+        check_clearance(grid, piece, clearance_m)?;
+    }
+    Ok(cost)
 }
 
 /// The walk of [`check_piece_with_clearance`] along the piece itself; with `look_around`,
