@@ -928,6 +928,25 @@ struct DeltaRun {
 
 type Arrival = (Instant, Sample);
 
+/// The first fields of a path update, in their wire order.
+#[derive(Debug, serde::Deserialize)]
+struct UpdateHead {
+    uav_id: UavId,
+    revision: u64,
+    map_epoch: u64,
+    map_version: u64,
+    reason: PathReason,
+}
+
+/// A path update's head, without decoding its path.
+fn update_head(s: &Sample) -> anyhow::Result<UpdateHead> {
+    let enc = net::wire_encoding(s.encoding())?;
+    let bytes = s.payload().to_bytes();
+    Ok(common::wire::decode_prefix::<PathUpdate, UpdateHead>(
+        &bytes, enc,
+    )?)
+}
+
 async fn delta_level(
     port: u16,
     grid: &RiskGrid,
@@ -1052,29 +1071,35 @@ async fn delta_level(
     let mut first: Option<Instant> = None;
     // Checked once the last one is in: on this 2-core machine the checks would take CPU
     // from the planner while it is still repairing, and the UAVs are not on this machine.
-    let mut to_check: Vec<PlannedPath> = Vec::with_capacity(n);
+    let mut to_check: Vec<Sample> = Vec::with_capacity(n);
     while run.updated < n {
         let (at, s) = within("repaired paths", paths.recv())
             .await
             .with_context(|| format!("{} of {n} UAVs got a new revision", run.updated))?
             .context("path channel closed")?;
-        let up: PathUpdate = net::decode_sample(&s)?;
+        // Only the head is read while the planner repairs (the path is decoded with the
+        // checks below): the UAVs are not on this machine either.
+        let up = update_head(&s)?;
         let Some(&i) = index.get(&up.uav_id) else {
             run.unexpected += 1;
             continue;
         };
-        if up.map_version != 1 || up.revision <= revisions[i] || done[i] {
+        if up.map_epoch != epoch || up.map_version != 1 || up.revision <= revisions[i] || done[i] {
             run.unexpected += 1;
             continue;
         }
         done[i] = true;
         run.updated += 1;
         *run.reasons.entry(format!("{:?}", up.reason)).or_default() += 1;
-        to_check.push(up.path);
+        to_check.push(s);
         first.get_or_insert(at);
         last = last.max(at);
     }
-    run.unsafe_paths = to_check.iter().filter(|p| !path_is_safe(grid1, p)).count();
+    let mut paths_in = Vec::with_capacity(to_check.len());
+    for s in &to_check {
+        paths_in.push(net::decode_sample::<PathUpdate>(s)?.path);
+    }
+    run.unsafe_paths = paths_in.iter().filter(|p| !path_is_safe(grid1, p)).count();
     let t_delta = delta_at
         .lock()
         .unwrap()
