@@ -84,9 +84,30 @@ pub struct DiffMap {
     decreased: usize,
     /// Bounding box of the cells whose risk went up (see [`DiffMap::increased_bbox`]).
     inc_box: Option<(u32, u32, u32, u32)>,
+    /// The grids it lies between ([`DiffMap::stamps`]).
+    stamps: Between,
+}
+
+/// The [`RiskGrid::stamp`]s before and after a change, when it was made by writing a grid.
+/// Not part of the value: equal to every other one.
+#[derive(Debug, Clone, Copy, Default)]
+struct Between(Option<(u64, u64)>);
+
+impl PartialEq for Between {
+    fn eq(&self, _: &Self) -> bool {
+        true
+    }
 }
 
 impl DiffMap {
+    /// The [`RiskGrid::stamp`] of the grid before the change and of the grid after it, when
+    /// this diff is exactly what a delta wrote into it ([`VersionedMap::apply`]): no cell
+    /// outside [`DiffMap::bbox`] differs between those two grid contents. `None` for a diff
+    /// between two whole maps, whose grids may have other histories.
+    pub fn stamps(&self) -> Option<(u64, u64)> {
+        self.stamps.0
+    }
+
     /// True when the cell's risk went up (`M_diff = 1`).
     #[inline]
     pub fn contains(&self, c: Cell) -> bool {
@@ -233,6 +254,7 @@ impl VersionedMap {
                 .map_err(|source| DeltaError::BadPatch { index: i, source })?;
         }
         let mut diff = DiffMap::default();
+        let before = self.grid.stamp();
         for (i, p) in delta.patches.iter().enumerate() {
             let old = self
                 .grid
@@ -242,6 +264,7 @@ impl VersionedMap {
             diff.push_rect(p.x0, p.y0, p.width, p.height, &old, &new);
         }
         self.version = delta.version;
+        diff.stamps = Between(Some((before, self.grid.stamp())));
         Ok(diff)
     }
 }

@@ -34,6 +34,7 @@ use std::f64::consts::FRAC_PI_2;
 
 use serde::{Deserialize, Serialize};
 
+use crate::delta::DiffMap;
 pub use crate::dubins::Pose;
 use crate::dubins::{DubinsError, DubinsPath, wrap_pi};
 use crate::grid::{Cell, Point, RiskGrid};
@@ -298,6 +299,32 @@ pub struct Trajectory {
     pub over_cap_legs: usize,
     /// Smallest turn radius used by any leg (metres).
     pub min_radius_used_m: f64,
+    /// What [`Trajectory::check_for_flight`] found of this curve, for the next check of a
+    /// curve that keeps some of its legs. Local to the process that checked it: never sent
+    /// (a received curve has none) and ignored by `==`.
+    #[serde(skip)]
+    pub flight_check: FlightCheck,
+}
+
+/// The record of a passed [`Trajectory::check_for_flight`]: every leg of the curve and its
+/// parallels at `band` metres touch no no-fly cell of the grid with this
+/// [`RiskGrid::stamp`]. Nothing (the default) when the curve was not checked, or passed
+/// only by its samples. Equal to every other record, so that a checked curve equals the
+/// same curve unchecked.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct FlightCheck(Option<(u64, u64)>);
+
+impl FlightCheck {
+    /// Whether the record is of a check on these grid contents.
+    pub fn is_for(&self, grid: &RiskGrid) -> bool {
+        self.0.is_some_and(|(stamp, _)| stamp == grid.stamp())
+    }
+}
+
+impl PartialEq for FlightCheck {
+    fn eq(&self, _: &Self) -> bool {
+        true
+    }
 }
 
 /// The point of a trajectory closest to a query point.
@@ -344,6 +371,7 @@ impl Trajectory {
             cut_corners: 0,
             over_cap_legs: 0,
             min_radius_used_m: 0.0,
+            flight_check: FlightCheck::default(),
         }
     }
 
@@ -634,24 +662,76 @@ impl Trajectory {
     /// ([`keeps_clearance`](Self::keeps_clearance), exact walks of its two parallels) every
     /// chord is clear, and no sample is computed; otherwise both checks run.
     pub fn is_clear_both(&self, grid: &RiskGrid, step_m: f64) -> bool {
-        if let Some(step) = self.sample_step(step_m) {
-            let r = self
-                .segments
-                .iter()
-                .map(|s| s.radius_m)
-                .fold(f64::INFINITY, f64::min);
-            let sag = r * (1.0 - (0.5 * step / r).min(FRAC_PI_2).cos());
-            // A margin for rounding; the parallels' walk is exact for bands narrower than a
-            // cell (see `los::segment_keeps_clearance`).
-            let band = 1.01 * sag + 1e-9 * grid.cell_size_m();
-            if band.is_finite()
-                && band < 0.5 * grid.cell_size_m()
-                && self.keeps_clearance(grid, band)
-            {
-                return true;
-            }
+        if let Some(band) = self.chord_band(grid, step_m)
+            && self.keeps_clearance(grid, band)
+        {
+            return true;
         }
         self.is_clear(grid) && self.is_clear_as_flown(grid, step_m)
+    }
+
+    /// The room from no-fly cells that lets [`is_clear_both`](Self::is_clear_both) pass a
+    /// curve without its samples: the sagitta of one step on the tightest leg, with a margin.
+    /// `None` when the shortcut does not apply (no chord, or a band of half a cell or more).
+    fn chord_band(&self, grid: &RiskGrid, step_m: f64) -> Option<f64> {
+        let step = self.sample_step(step_m)?;
+        let r = self
+            .segments
+            .iter()
+            .map(|s| s.radius_m)
+            .fold(f64::INFINITY, f64::min);
+        let sag = r * (1.0 - (0.5 * step / r).min(FRAC_PI_2).cos());
+        // A margin for rounding; the parallels' walk is exact for bands narrower than a
+        // cell (see `los::segment_keeps_clearance`).
+        let band = 1.01 * sag + 1e-9 * grid.cell_size_m();
+        (band.is_finite() && band < 0.5 * grid.cell_size_m()).then_some(band)
+    }
+
+    /// [`is_clear_both`](Self::is_clear_both), the same answer, recorded in the curve
+    /// ([`Trajectory::flight_check`]) for the next check; returns the answer and how many
+    /// legs were passed on `prior`'s record without a walk.
+    ///
+    /// `prior`: a curve checked earlier and the change from the grid of its record to `grid`
+    /// ([`DiffMap::stamps`]). A leg this curve keeps from it bit for bit, and that no changed
+    /// cell can come near, touches the same cells as when it was recorded clear with the same
+    /// band, and those cells are as they were: its answer is known. Every other leg is walked.
+    /// A leg's answer depends on the no-fly cells its walks touch only (the clearance field's
+    /// shortcuts give the walks' answers), and these lie within [`leg_may_reach_box`] of it.
+    pub fn check_for_flight(
+        &mut self,
+        grid: &RiskGrid,
+        step_m: f64,
+        prior: Option<(&Trajectory, &DiffMap)>,
+    ) -> (bool, usize) {
+        self.flight_check = FlightCheck::default();
+        let mut reused = 0;
+        if let Some(band) = self.chord_band(grid, step_m) {
+            let known = prior.filter(|(old, diff)| {
+                diff.stamps().is_some_and(|(from, to)| {
+                    to == grid.stamp() && old.flight_check.0 == Some((from, band.to_bits()))
+                })
+            });
+            let changed = known.and_then(|(_, diff)| diff.bbox());
+            let field = grid.clearance_field();
+            let clear = self.segments.iter().all(|seg| {
+                if let Some((old, _)) = known
+                    && old.segments.iter().any(|o| same_leg(o, seg))
+                    && changed.is_none_or(|bb| !leg_may_reach_box(grid, seg, band, bb))
+                {
+                    reused += 1;
+                    return true;
+                }
+                leg_is_clear(grid, field, seg, band)
+            });
+            if clear {
+                self.flight_check = FlightCheck(Some((grid.stamp(), band.to_bits())));
+                return (true, reused);
+            }
+        }
+        (
+            self.is_clear(grid) && self.is_clear_as_flown(grid, step_m),
+            reused,
+        )
     }
 
     /// Whether the curve from `s_m` metres on touches no no-fly cell and stays on the map
@@ -766,6 +846,43 @@ fn leg_is_clear(grid: &RiskGrid, field: &[u8], path: &DubinsPath, clearance_m: f
             half + clearance_m.max(0.0),
         ) || geom::piece_keeps_clearance(grid, piece, clearance_m)
     })
+}
+
+/// Whether two legs are the same curve, bit for bit.
+fn same_leg(a: &DubinsPath, b: &DubinsPath) -> bool {
+    let bits = |l: &DubinsPath| {
+        [
+            l.start.x_m.to_bits(),
+            l.start.y_m.to_bits(),
+            l.start.heading_rad.to_bits(),
+            l.radius_m.to_bits(),
+            l.lengths_m[0].to_bits(),
+            l.lengths_m[1].to_bits(),
+            l.lengths_m[2].to_bits(),
+        ]
+    };
+    a.word == b.word && bits(a) == bits(b)
+}
+
+/// Whether a point within `margin_m` of the leg (on a parallel at that distance, say) may lie
+/// in a cell of the box `bb` (`(x0, y0, x1, y1)`, inclusive). Every point of a leg lies within
+/// its length of its start along either axis: its cells within that many cells of its
+/// start's cell, and one more for rounding. A leg that starts off the map may reach anything.
+pub fn leg_may_reach_box(
+    grid: &RiskGrid,
+    leg: &Segment,
+    margin_m: f64,
+    bb: (u32, u32, u32, u32),
+) -> bool {
+    let Some(c) = grid.cell_at(leg.start.point()) else {
+        return true;
+    };
+    let reach = (leg.length() + margin_m.max(0.0)) / grid.cell_size_m();
+    let r = reach.min(f64::from(u32::MAX) / 4.0) as u32 + 2;
+    c.x.saturating_sub(r) <= bb.2
+        && bb.0 <= c.x.saturating_add(r)
+        && c.y.saturating_sub(r) <= bb.3
+        && bb.1 <= c.y.saturating_add(r)
 }
 
 /// [`leg_deviation`], from the memo when there is one.
@@ -1475,6 +1592,7 @@ fn smooth_legs_with(
             cut_corners: sm.cut,
             over_cap_legs,
             min_radius_used_m,
+            flight_check: FlightCheck::default(),
         },
         orig_of,
     ))
@@ -1766,6 +1884,7 @@ fn splice(
             cut_corners: mid.cut_corners,
             over_cap_legs,
             min_radius_used_m,
+            flight_check: FlightCheck::default(),
         },
         report,
     ))
@@ -2115,6 +2234,7 @@ mod tests {
                 cut_corners: 0,
                 over_cap_legs: 0,
                 min_radius_used_m: r,
+                flight_check: FlightCheck::default(),
             };
             let mut g = RiskGrid::uniform(40, 40, 5.0, 0.2).unwrap();
             // The cell up and to the left of the corner, on the circle's inner side.
@@ -2214,6 +2334,54 @@ mod tests {
             tried += 1;
         }
         assert!(repaired > 10, "only {repaired} curves needed a repair");
+    }
+
+    /// Every cell that a point of a leg, or of its parallels at the margin, lies in (closed
+    /// cells: the neighbours across a boundary it is on too) is within the box test's reach;
+    /// and a box well beyond the leg's length is not.
+    #[test]
+    fn a_leg_reaches_every_box_holding_a_cell_it_touches() {
+        let grid = RiskGrid::uniform(60, 60, 5.0, 0.2).unwrap();
+        let mut rng = SplitMix64::new(91);
+        let mut far = 0;
+        for _ in 0..400 {
+            let pose = |rng: &mut SplitMix64| {
+                Pose::new(
+                    rng.range_f64(60.0, 240.0),
+                    rng.range_f64(60.0, 240.0),
+                    rng.range_f64(-3.2, 3.2),
+                )
+            };
+            let (a, b) = (pose(&mut rng), pose(&mut rng));
+            let Ok(leg) = DubinsPath::shortest(a, b, rng.range_f64(2.0, 30.0)) else {
+                continue;
+            };
+            let margin = rng.range_f64(0.0, 2.0);
+            let len = leg.length();
+            for i in 0..=200 {
+                let q = leg.sample(len * f64::from(i) / 200.0);
+                let (sn, cs) = q.heading_rad.sin_cos();
+                for d in [-margin, 0.0, margin] {
+                    let p = Point::new(q.x_m - d * sn, q.y_m + d * cs);
+                    let Some(c) = grid.cell_at(p) else { continue };
+                    let bb = (
+                        c.x.saturating_sub(1),
+                        c.y.saturating_sub(1),
+                        c.x + 1,
+                        c.y + 1,
+                    );
+                    assert!(leg_may_reach_box(&grid, &leg, margin, bb), "{leg:?} {p:?}");
+                }
+            }
+            let c = grid.cell_at(leg.start.point()).unwrap();
+            let r = ((len + margin) / 5.0) as u32 + 3;
+            if c.x + r < 60 {
+                far += 1;
+                let bb = (c.x + r, 0, 59, 59);
+                assert!(!leg_may_reach_box(&grid, &leg, margin, bb), "{leg:?}");
+            }
+        }
+        assert!(far > 20, "{far}");
     }
 
     #[test]

@@ -9,8 +9,8 @@ use common::postopt::{LosCost, post_optimize};
 use common::repair::{ChangeKind, CurrentPath, RepairOptions, point_at_length, random_change};
 use common::rng::SplitMix64;
 use common::smooth::{
-    SmoothError, SmoothOptions, SmoothTuning, SpliceReport, Trajectory, smooth_path,
-    smooth_path_with, smooth_spliced,
+    FLIGHT_SAMPLE_STEP_M, SmoothError, SmoothOptions, SmoothTuning, SpliceReport, Trajectory,
+    smooth_path, smooth_path_with, smooth_spliced,
 };
 use common::{Budget, Cell, DiffMap, MapDelta, PlanOptions, Point, RiskGrid, VersionedMap, plan};
 use proptest::prelude::*;
@@ -327,6 +327,7 @@ proptest! {
             cut_corners: 0,
             over_cap_legs: 0,
             min_radius_used_m: path.radius_m,
+            flight_check: Default::default(),
         };
         if sampled_violation(&grid, &t, cs / 64.0).is_some() {
             prop_assert!(t.first_conflict(&grid).is_some());
@@ -386,6 +387,8 @@ struct SpliceCase {
     /// The repaired polyline, from the pose to the goal.
     points: Vec<Point>,
     opts: SmoothOptions,
+    /// The change, from the map `old` was smoothed and checked for flight on to `grid`.
+    diff: DiffMap,
 }
 
 fn splice_case(seed: u64, radius_cells: f64) -> Option<SpliceCase> {
@@ -398,7 +401,9 @@ fn splice_case(seed: u64, radius_cells: f64) -> Option<SpliceCase> {
     }
     let r = radius_cells * cs;
     let opts = SmoothOptions::new(r, r / 4.0);
-    let old = smooth_path(&grid, &old_points, &opts).ok()?;
+    let mut old = smooth_path(&grid, &old_points, &opts).ok()?;
+    // As the planner does before it publishes a curve.
+    old.check_for_flight(&grid, FLIGHT_SAMPLE_STEP_M, None);
     let s_m = old.length_m * rng.range_f64(0.0, 0.5);
     let pose = old.pose_at(s_m);
     // The remaining polyline: the pose, then the vertices after its closest segment.
@@ -457,6 +462,7 @@ fn splice_case(seed: u64, radius_cells: f64) -> Option<SpliceCase> {
         pose,
         points,
         opts,
+        diff,
     })
 }
 
@@ -534,6 +540,105 @@ proptest! {
             check_splice(&c);
         }
     }
+}
+
+/// The last check before a curve flies, passing the legs it keeps from the old curve far from
+/// the change on the old curve's own record, answers as the full check: on spliced repairs,
+/// and on the old curve itself after the change (where the change often lies under a kept
+/// leg, which must be walked again and fail). Both the reuse and the failures happen.
+#[test]
+fn the_flight_check_reusing_kept_legs_answers_as_the_full_one() {
+    let step = FLIGHT_SAMPLE_STEP_M;
+    let (mut cases, mut reused, mut refused) = (0, 0, 0);
+    for seed in 0..400u64 {
+        let Some(c) = splice_case(seed, [0.6, 1.0, 2.0][(seed % 3) as usize]) else {
+            continue;
+        };
+        assert!(c.diff.stamps().is_some());
+        let mut curves = vec![c.old.clone()];
+        if let Ok((t, Some(_))) = smooth_spliced(
+            &c.grid,
+            &c.old,
+            &c.old_points,
+            c.s_m,
+            &c.points,
+            &c.opts,
+            &SmoothTuning {
+                start_heading_rad: Some(c.pose.heading_rad),
+                ..SmoothTuning::default()
+            },
+        ) {
+            curves.push(t);
+        }
+        for mut t in curves {
+            // Kept legs, and new ones that came out the same as an old one.
+            let old_legs = t
+                .segments
+                .iter()
+                .filter(|l| c.old.segments.contains(l))
+                .count();
+            let full = t.is_clear_both(&c.grid, step);
+            let (got, n) = t.check_for_flight(&c.grid, step, Some((&c.old, &c.diff)));
+            assert_eq!(got, full, "seed {seed}: reused {n} legs");
+            assert!(
+                n <= old_legs,
+                "seed {seed}: {n} legs passed on the record, {old_legs} old"
+            );
+            assert_eq!(got && t.flight_check.is_for(&c.grid), got, "seed {seed}");
+            cases += 1;
+            reused += n;
+            refused += usize::from(!full);
+        }
+    }
+    assert!(cases >= 200, "{cases} cases");
+    assert!(reused >= 200, "{reused} legs reused");
+    assert!(refused >= 20, "{refused} curves refused");
+}
+
+/// A record is used only across the one change it was made before: after a second change the
+/// old curve's record is of a grid that is gone, and every leg is walked.
+#[test]
+fn a_flight_check_record_is_not_used_across_two_changes() {
+    let step = FLIGHT_SAMPLE_STEP_M;
+    let mut tried = 0;
+    for seed in 0..60u64 {
+        let Some(c) = splice_case(seed, 1.0) else {
+            continue;
+        };
+        let mut map = VersionedMap::new(c.grid.clone(), 1, 1);
+        // A second change, one far corner cell raised a little: it reaches none of the legs
+        // of most curves, but the record is of the map before the first change.
+        let v = (c.grid.risk(Cell::new(0, 0)) as f32 + 0.01).min(0.99);
+        let diff2 = map
+            .apply(&MapDelta {
+                epoch: 1,
+                base_version: 1,
+                version: 2,
+                patches: vec![common::delta::Patch {
+                    x0: 0,
+                    y0: 0,
+                    width: 1,
+                    height: 1,
+                    values: vec![v],
+                }],
+            })
+            .unwrap();
+        let mut t = c.old.clone();
+        let full = t.is_clear_both(&map.grid, step);
+        let (got, n) = t.check_for_flight(&map.grid, step, Some((&c.old, &diff2)));
+        assert_eq!((got, n), (full, 0), "seed {seed}");
+        // With the record made on the map just before the second change, the far change lets
+        // the legs pass on it.
+        let mut before = c.old.clone();
+        if before.check_for_flight(&c.grid, step, None).0 {
+            let mut t = c.old.clone();
+            let (got, n) = t.check_for_flight(&map.grid, step, Some((&before, &diff2)));
+            assert!(got, "seed {seed}");
+            assert!(n > 0, "seed {seed}");
+            tried += 1;
+        }
+    }
+    assert!(tried >= 10, "{tried}");
 }
 
 /// Found by a long run of the property above: Borderland widened two stretches until they

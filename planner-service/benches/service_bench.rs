@@ -1146,13 +1146,23 @@ fn offline_fleet(
     for (i, m) in missions.iter().enumerate() {
         let id = UavId::new(format!("off-{i:04}"))?;
         fleet.on_alive(&id);
+        // The planner checked the curve on this map before it published it; the record of
+        // that check does not travel with the mission file.
+        let mut path = m.path.clone();
+        if let Some(t) = path.trajectory.as_mut()
+            && !t
+                .check_for_flight(&map0.grid, common::smooth::FLIGHT_SAMPLE_STEP_M, None)
+                .0
+        {
+            bail!("mission {i}: its curve fails the planner's check on the map it was planned on");
+        }
         fleet.hold(
             &id,
             map0,
             m.goal,
             m.goal_cell,
             RequestOptions::default(),
-            m.path.clone(),
+            path,
             WireEncoding::Bincode,
         )?;
     }
@@ -1336,14 +1346,19 @@ fn setup_tag() -> String {
 }
 
 /// The maps of the delta runs: before and after the no-fly zone, and `M_diff`.
+/// The maps before and after the zone, and the change between them as the planner gets it:
+/// the publisher's delta applied to its map.
 fn delta_maps(grid: &RiskGrid) -> anyhow::Result<(VersionedMap, VersionedMap, DiffMap)> {
     let grid1 = with_zone(grid, ZONE)?;
-    let diff = DiffMap::between(grid, &grid1)?;
-    Ok((
-        VersionedMap::new(grid.clone(), 1, 0),
-        VersionedMap::new(grid1, 1, 1),
-        diff,
-    ))
+    let delta =
+        common::delta::delta_between(grid, &grid1, 1, 0)?.context("the zone changes no cell")?;
+    let map0 = VersionedMap::new(grid.clone(), 1, 0);
+    let mut map1 = map0.clone();
+    let diff = map1.apply(&delta)?;
+    if map1.grid != grid1 {
+        bail!("the delta does not make the zone's map");
+    }
+    Ok((map0, map1, diff))
 }
 
 fn load_missions(path: &std::path::Path, n: usize) -> anyhow::Result<Vec<Mission>> {

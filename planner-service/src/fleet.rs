@@ -1143,6 +1143,7 @@ impl Repair<'_> {
                 cfg.smooth.min_turn_radius_m,
                 held.goal.heading_rad,
                 memo,
+                Some(self.diff),
             )
         } else {
             planning::smooth_shared(

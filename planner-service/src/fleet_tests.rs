@@ -428,6 +428,45 @@ fn shared_repairs_equal_unshared_ones() {
     assert_eq!(off.last_shared(), None);
 }
 
+/// Every curve the fleet holds carries the record of the check it passed before it was
+/// published, on the map it was published on: planned ones on the first map, repaired ones
+/// on the changed map, so that the next repair's check can pass the legs it keeps on it.
+#[test]
+fn held_curves_carry_the_record_of_their_flight_check() {
+    let m = map();
+    let mut f = busy_fleet(RepairKind::Borderland, 2, &m, 40);
+    let ids: Vec<UavId> = (0..40).map(|i| id(&format!("u{i:03}"))).collect();
+    let curves = |f: &Fleet| -> Vec<common::smooth::Trajectory> {
+        ids.iter()
+            .filter_map(|u| f.held(u)?.path.trajectory.clone())
+            .collect()
+    };
+    let planned = curves(&f);
+    assert!(planned.len() >= 35, "{} curves", planned.len());
+    assert!(planned.iter().all(|t| t.flight_check.is_for(&m.grid)));
+    let mut m1 = m.clone();
+    let diff = m1.apply(&block(&m1, 18, 4, 4, 26)).unwrap();
+    let ups = f.on_map_change(&m1, &diff, &At(1.0));
+    let repaired: Vec<&UavId> = ups
+        .iter()
+        .filter(|u| u.path.trajectory.is_some())
+        .map(|u| &u.uav_id)
+        .collect();
+    assert!(repaired.len() > 10, "{} repaired", repaired.len());
+    for u in ids.iter() {
+        let Some(t) = f.held(u).and_then(|h| h.path.trajectory.as_ref()) else {
+            continue;
+        };
+        if repaired.contains(&u) {
+            assert!(t.flight_check.is_for(&m1.grid), "{u}");
+        } else {
+            // Not repaired: still the record of the first map, which the next change's
+            // check will not use (its grid is gone).
+            assert!(t.flight_check.is_for(&m.grid), "{u}");
+        }
+    }
+}
+
 #[test]
 fn parallel_repairs_equal_serial_ones() {
     let m = map();

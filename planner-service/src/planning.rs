@@ -173,7 +173,11 @@ pub fn smooth_shared(
         min_turn_radius_m: min_turn_radius_m.min(turn_radius_m),
     };
     let tuning = flight_tuning(grid, &opts, start_heading_rad, goal_heading_rad);
-    publishable(grid, smooth_path_shared(grid, points, &opts, &tuning, memo))
+    publishable(
+        grid,
+        smooth_path_shared(grid, points, &opts, &tuning, memo),
+        None,
+    )
 }
 
 /// The smoother's knobs for a curve a UAV will fly: from its heading, keeping
@@ -198,10 +202,20 @@ fn flight_tuning(
 /// in the memo it may have used, must not reach one), together with the polyline a UAV
 /// steers along when it samples the curve. This check never uses a memo.
 /// `None`: the UAV flies the polyline.
-fn publishable(grid: &RiskGrid, r: Result<Trajectory, SmoothError>) -> Option<Trajectory> {
+///
+/// `prior`: the curve the UAV flew until a map change, and that change: the legs of it that
+/// this curve keeps, far from the change, are known clear from that curve's own check here
+/// ([`Trajectory::check_for_flight`], the same answer as walking them again).
+fn publishable(
+    grid: &RiskGrid,
+    r: Result<Trajectory, SmoothError>,
+    prior: Option<(&Trajectory, &DiffMap)>,
+) -> Option<Trajectory> {
     match r {
-        Ok(t) if t.is_clear_both(grid, FLIGHT_SAMPLE_STEP_M) => Some(t),
-        Ok(t) => {
+        Ok(mut t) => {
+            if t.check_for_flight(grid, FLIGHT_SAMPLE_STEP_M, prior).0 {
+                return Some(t);
+            }
             if t.is_clear(grid) {
                 tracing::debug!(
                     "the curve grazes a no-fly cell so closely that its sampled chords touch it; flying the polyline"
@@ -243,10 +257,13 @@ pub fn resmooth(
         min_turn_radius_m,
         goal_heading_rad,
         None,
+        None,
     )
 }
 
-/// [`resmooth`] with a map change's memo, as [`smooth_shared`].
+/// [`resmooth`] with a map change's memo, as [`smooth_shared`], and the change `diff` from
+/// the grid the old curve was last checked on, when known: the kept legs that the change
+/// cannot reach are not walked again by the last check before publishing (`publishable`).
 #[allow(clippy::too_many_arguments)]
 pub fn resmooth_shared(
     grid: &RiskGrid,
@@ -257,6 +274,7 @@ pub fn resmooth_shared(
     min_turn_radius_m: f64,
     goal_heading_rad: Option<f64>,
     memo: Option<&RepairMemo>,
+    diff: Option<&DiffMap>,
 ) -> Option<Trajectory> {
     let start_heading_rad = pred.pose.heading_rad;
     let Some(old_traj) = old.trajectory.as_ref() else {
@@ -288,7 +306,7 @@ pub fn resmooth_shared(
         &tuning,
         memo,
     );
-    publishable(grid, r.map(|(t, _)| t))
+    publishable(grid, r.map(|(t, _)| t), diff.map(|d| (old_traj, d)))
 }
 
 /// Assembles a [`PlannedPath`] with its metrics.
@@ -546,7 +564,7 @@ pub fn touches_diff(
         // The samples every `step` metres from the start (the end pose last) not yet flown.
         if t.any_sample(
             step,
-            |leg| leg_may_reach_box(grid, leg, 0.0, bb),
+            |leg| common::smooth::leg_may_reach_box(grid, leg, 0.0, bb),
             |i, pose| {
                 (i as f64 + 1.0) * step >= from_s_m
                     && grid.cell_at(pose.point()).is_some_and(in_diff)
@@ -560,33 +578,12 @@ pub fn touches_diff(
         // cell.
         let room = 0.5 * flight_clearance_m(grid);
         if !t.keeps_clearance_from_where(grid, from_s_m, room, |leg| {
-            leg_may_reach_box(grid, leg, room, bb)
+            common::smooth::leg_may_reach_box(grid, leg, room, bb)
         }) {
             return true;
         }
     }
     false
-}
-
-/// Whether a point within `margin_m` of the leg may lie in a cell of the box `bb`
-/// (`(x0, y0, x1, y1)`, inclusive). Every point of a leg lies within its length of its start
-/// along either axis: its cells within that many cells of its start's cell, and one more
-/// for rounding.
-fn leg_may_reach_box(
-    grid: &RiskGrid,
-    leg: &common::smooth::Segment,
-    margin_m: f64,
-    bb: (u32, u32, u32, u32),
-) -> bool {
-    let Some(c) = grid.cell_at(leg.start.point()) else {
-        return true;
-    };
-    let reach = (leg.length() + margin_m.max(0.0)) / grid.cell_size_m();
-    let r = reach.min(f64::from(u32::MAX) / 4.0) as u32 + 2;
-    c.x.saturating_sub(r) <= bb.2
-        && bb.0 <= c.x.saturating_add(r)
-        && c.y.saturating_sub(r) <= bb.3
-        && bb.1 <= c.y.saturating_add(r)
 }
 
 /// True when `new` (a later map) has a higher risk than `old` on some cell the path

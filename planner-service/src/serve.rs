@@ -794,7 +794,7 @@ async fn apply_transfer(shared: &Arc<Shared>, share: &Share, t: Transfer) {
                 Continuation::Publish(u, enc) => {
                     tracing::info!(uav = %uid, from = rem.update.revision, revision = u.revision,
                         "took the UAV over, continuing its last path");
-                    publish.push((u, enc));
+                    publish.push((*u, enc));
                 }
                 Continuation::Replan(req, enc) => replan.push((req, enc)),
                 Continuation::Nothing => {}

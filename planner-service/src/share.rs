@@ -532,7 +532,7 @@ impl ShareTask {
 #[derive(Debug)]
 pub enum Continuation {
     /// The remembered path, now held by this planner under a higher revision: publish it.
-    Publish(PathUpdate, WireEncoding),
+    Publish(Box<PathUpdate>, WireEncoding),
     /// The remembered path is no longer clear on the current map (it changed while the UAV
     /// had no owner): plan again from where the UAV is, to the same goal.
     Replan(PlanRequest, WireEncoding),
@@ -605,7 +605,7 @@ pub fn continue_uav(fleet: &mut Fleet, map: &VersionedMap, rem: &Remembered) -> 
         up.path.clone(),
         rem.encoding,
     ) {
-        Ok(u) => Continuation::Publish(u, rem.encoding),
+        Ok(u) => Continuation::Publish(Box::new(u), rem.encoding),
         Err(e) => {
             tracing::warn!(uav = %id, "cannot take the UAV over: {e}");
             Continuation::Nothing
