@@ -47,9 +47,35 @@ impl Piece {
     }
 }
 
+/// The at most three primitives of a Dubins path, without a heap allocation (curve checks
+/// ask for them for every leg they look at).
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct Pieces {
+    v: [Option<Piece>; 3],
+    n: usize,
+}
+
+impl Pieces {
+    fn push(&mut self, p: Piece) {
+        self.v[self.n] = Some(p);
+        self.n += 1;
+    }
+    pub(crate) fn iter(&self) -> impl Iterator<Item = &Piece> {
+        self.v[..self.n].iter().flatten()
+    }
+}
+
+impl IntoIterator for Pieces {
+    type Item = Piece;
+    type IntoIter = std::iter::Flatten<std::array::IntoIter<Option<Piece>, 3>>;
+    fn into_iter(self) -> Self::IntoIter {
+        self.v.into_iter().flatten()
+    }
+}
+
 /// The non-empty primitives of a path, in order.
-pub(crate) fn pieces(path: &DubinsPath) -> Vec<Piece> {
-    let mut out = Vec::with_capacity(3);
+pub(crate) fn pieces(path: &DubinsPath) -> Pieces {
+    let mut out = Pieces { v: [None; 3], n: 0 };
     let mut p = path.start;
     let rho = path.radius_m;
     for (steer, len) in path.segments() {
@@ -140,6 +166,92 @@ fn cell_of(grid: &RiskGrid, p: Point) -> Cell {
 }
 
 /// Pushes the angles `base + k*2pi` that lie in `[lo, hi]`.
+/// The cut angles of an arc walk: on the stack up to [`Cuts::INLINE`] (an arc of a few
+/// cells), on the heap beyond. The same operations as a `Vec` would do, in the same order.
+struct Cuts {
+    inline: [f64; Cuts::INLINE],
+    n: usize,
+    /// Every cut once there are more than fit inline.
+    spill: Vec<f64>,
+}
+
+impl Cuts {
+    const INLINE: usize = 48;
+
+    fn new() -> Self {
+        Self {
+            inline: [0.0; Self::INLINE],
+            n: 0,
+            spill: Vec::new(),
+        }
+    }
+
+    fn push(&mut self, x: f64) {
+        if self.spill.is_empty() && self.n < Self::INLINE {
+            self.inline[self.n] = x;
+            self.n += 1;
+        } else {
+            if self.spill.is_empty() {
+                self.spill.extend_from_slice(&self.inline[..self.n]);
+            }
+            self.spill.push(x);
+        }
+    }
+
+    fn as_slice(&self) -> &[f64] {
+        if self.spill.is_empty() {
+            &self.inline[..self.n]
+        } else {
+            &self.spill
+        }
+    }
+
+    fn as_mut_slice(&mut self) -> &mut [f64] {
+        if self.spill.is_empty() {
+            &mut self.inline[..self.n]
+        } else {
+            &mut self.spill
+        }
+    }
+
+    fn truncate(&mut self, len: usize) {
+        if self.spill.is_empty() {
+            self.n = self.n.min(len);
+        } else {
+            self.spill.truncate(len);
+        }
+    }
+
+    /// `Vec::retain`.
+    fn retain(&mut self, keep: impl Fn(f64) -> bool) {
+        let s = self.as_mut_slice();
+        let mut k = 0;
+        for i in 0..s.len() {
+            if keep(s[i]) {
+                s[k] = s[i];
+                k += 1;
+            }
+        }
+        self.truncate(k);
+    }
+
+    /// `Vec::dedup`: drops a value equal (`==`) to the last one kept.
+    fn dedup(&mut self) {
+        let s = self.as_mut_slice();
+        if s.is_empty() {
+            return;
+        }
+        let mut k = 1;
+        for i in 1..s.len() {
+            if s[i] != s[k - 1] {
+                s[k] = s[i];
+                k += 1;
+            }
+        }
+        self.truncate(k);
+    }
+}
+
 fn push_angles(mut out: impl FnMut(f64), base: f64, lo: f64, hi: f64) {
     let k0 = ((lo - base) / TAU).ceil() as i64;
     let k1 = ((hi - base) / TAU).floor() as i64;
@@ -192,7 +304,9 @@ fn walk_arc(
         (a0 + sweep, a0)
     };
     let at = |phi: f64| Point::new(c.x_m + r * phi.cos(), c.y_m + r * phi.sin());
-    let mut cuts = vec![lo, hi];
+    let mut cuts = Cuts::new();
+    cuts.push(lo);
+    cuts.push(hi);
     // Extreme points: the curve's nearest approach to lines it does not cross.
     let q0 = (lo / FRAC_PI_2).ceil() as i64;
     let q1 = (hi / FRAC_PI_2).floor() as i64;
@@ -201,7 +315,7 @@ fn walk_arc(
     }
     // Bounding box of the arc, from its ends and extreme points.
     let (mut x0, mut x1, mut y0, mut y1) = (f64::MAX, f64::MIN, f64::MAX, f64::MIN);
-    for &phi in &cuts {
+    for &phi in cuts.as_slice() {
         let p = at(phi);
         x0 = x0.min(p.x_m);
         x1 = x1.max(p.x_m);
@@ -218,9 +332,10 @@ fn walk_arc(
         push_angles(|x| cuts.push(x), b, lo, hi);
         push_angles(|x| cuts.push(x), std::f64::consts::PI - b, lo, hi);
     }
-    cuts.retain(|&phi| (lo..=hi).contains(&phi));
-    cuts.sort_by(f64::total_cmp);
+    cuts.retain(|phi| (lo..=hi).contains(&phi));
+    cuts.as_mut_slice().sort_by(f64::total_cmp);
     cuts.dedup();
+    let cuts = cuts.as_mut_slice();
     if sweep < 0.0 {
         cuts.reverse();
     }
@@ -616,6 +731,39 @@ mod tests {
             check_clearance(grid, piece, clearance_m)?;
         }
         Ok(cost)
+    }
+
+    /// The arc walk's cut buffer does what a `Vec` did: across the inline size, with repeats,
+    /// signed zeros and values outside the kept range.
+    #[test]
+    fn the_cut_buffer_retains_sorts_and_dedups_as_a_vec() {
+        let mut rng = crate::rng::SplitMix64::new(5);
+        for round in 0..500 {
+            let n = rng.below(130) as usize;
+            let vals: Vec<f64> = (0..n)
+                .map(|_| match rng.below(5) {
+                    0 => 0.0,
+                    1 => -0.0,
+                    2 => (rng.below(6) as f64) * 0.5,
+                    _ => rng.range_f64(-2.0, 4.0),
+                })
+                .collect();
+            let (lo, hi) = (-1.0 + round as f64 * 1e-3, 3.0);
+            let mut v = vals.clone();
+            v.retain(|&x| (lo..=hi).contains(&x));
+            v.sort_by(f64::total_cmp);
+            v.dedup();
+            let mut c = Cuts::new();
+            for &x in &vals {
+                c.push(x);
+            }
+            assert_eq!(c.as_slice(), vals.as_slice());
+            c.retain(|x| (lo..=hi).contains(&x));
+            c.as_mut_slice().sort_by(f64::total_cmp);
+            c.dedup();
+            let bits = |s: &[f64]| s.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+            assert_eq!(bits(c.as_slice()), bits(&v), "round {round}");
+        }
     }
 
     /// The cost-free check answers as the costed one, on the pieces of random Dubins legs
