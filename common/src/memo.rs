@@ -23,9 +23,9 @@
 //! answer instead. Expansion budgets are respected exactly.
 
 use std::collections::HashMap;
-use std::hash::{BuildHasher, BuildHasherDefault, Hasher};
+use std::hash::{BuildHasherDefault, Hasher};
 use std::sync::Mutex;
-use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::atomic::{AtomicU64, Ordering};
 
 use crate::dubins::{DubinsError, DubinsPath, Pose, Word};
 use crate::grid::{Cell, Point, RiskGrid};
@@ -34,9 +34,9 @@ use crate::postopt::LosCost;
 use crate::search::{Algorithm, PlanOptions};
 use crate::smooth::Conflict;
 
-/// Entries per table at most (each of its [`SHARDS`] shards takes an equal share): past that
-/// a memo answers what it holds and stores no more, so that one change over a huge fleet
-/// cannot grow it without bound (a Dubins entry is about 120 bytes with its key).
+/// Entries per table at most: past that a memo answers what it holds and stores no more, so
+/// that one change over a huge fleet cannot grow it without bound (a Dubins entry is about
+/// 120 bytes with its key).
 const MAX_ENTRIES: usize = 1 << 18;
 
 /// Bytes a memo may hold at most (keys of large areas and long stretches are big): 64 MiB.
@@ -168,81 +168,40 @@ pub struct MemoStats {
 pub struct RepairMemo {
     /// The [`RiskGrid::stamp`] of the contents it was made for.
     stamp: u64,
-    searches: Table<SearchKey, SearchAnswer>,
-    pieces: Table<PieceKey, Option<Polyline>>,
-    dubins: Table<DubinsKey, DubinsPath>,
-    legs: Table<LegKey, Result<f64, Conflict>>,
-    deviations: Table<DeviationKey, f64>,
+    searches: Mutex<FastMap<SearchKey, SearchAnswer>>,
+    pieces: Mutex<FastMap<PieceKey, Option<Polyline>>>,
+    dubins: Mutex<FastMap<DubinsKey, DubinsPath>>,
+    legs: Mutex<FastMap<LegKey, Result<f64, Conflict>>>,
+    deviations: Mutex<FastMap<DeviationKey, f64>>,
+    counts: [AtomicU64; 10],
     /// Bytes of the stored entries ([`Self::memory_bytes`]).
-    bytes: AtomicUsize,
+    bytes: std::sync::atomic::AtomicUsize,
 }
 
-/// Shards of a table: a key's hash picks one, so that the repair threads, which look up
-/// about a hundred Dubins problems per repair, seldom want the same lock or the same cache
-/// line.
-const SHARDS: usize = 16;
-
-/// One table of the memo, in [`SHARDS`] shards.
-#[derive(Debug)]
-struct Table<K, V> {
-    shards: Box<[Shard<K, V>]>,
-}
-
-/// A shard on a cache line of its own (128 bytes: adjacent lines are fetched in pairs), with
-/// its own counts, changed under its lock.
-#[derive(Debug)]
-#[repr(align(128))]
-struct Shard<K, V>(Mutex<ShardData<K, V>>);
-
-#[derive(Debug)]
-struct ShardData<K, V> {
-    map: FastMap<K, V>,
-    hits: u64,
-    runs: u64,
-}
-
-impl<K: std::hash::Hash + Eq, V> Table<K, V> {
-    fn new() -> Self {
-        Self {
-            shards: (0..SHARDS)
-                .map(|_| {
-                    Shard(Mutex::new(ShardData {
-                        map: FastMap::default(),
-                        hits: 0,
-                        runs: 0,
-                    }))
-                })
-                .collect(),
-        }
-    }
-
-    /// The shard of `key`, locked: picked by the top bits of its hash (the map inside uses
-    /// the low ones).
-    fn shard(&self, key: &K) -> std::sync::MutexGuard<'_, ShardData<K, V>> {
-        let h = BuildHasherDefault::<FastHasher>::default().hash_one(key);
-        lock(&self.shards[(h >> 60) as usize % SHARDS].0)
-    }
-
-    /// Hits and runs over all shards.
-    fn counts(&self) -> (u64, u64) {
-        self.shards.iter().fold((0, 0), |(h, r), s| {
-            let d = lock(&s.0);
-            (h + d.hits, r + d.runs)
-        })
-    }
-}
+/// Indices into [`RepairMemo::counts`].
+const SEARCH_HITS: usize = 0;
+const SEARCH_RUNS: usize = 1;
+const PIECE_HITS: usize = 2;
+const PIECE_RUNS: usize = 3;
+const DUBINS_HITS: usize = 4;
+const DUBINS_RUNS: usize = 5;
+const LEG_HITS: usize = 6;
+const LEG_RUNS: usize = 7;
+const DEVIATION_HITS: usize = 8;
+const DEVIATION_RUNS: usize = 9;
 
 impl RepairMemo {
     /// An empty memo for the repairs that run on `grid`.
     pub fn new(grid: &RiskGrid) -> Self {
         Self {
             stamp: grid.stamp(),
-            searches: Table::new(),
-            pieces: Table::new(),
-            dubins: Table::new(),
-            legs: Table::new(),
-            deviations: Table::new(),
-            bytes: AtomicUsize::default(),
+            searches: Mutex::default(),
+            pieces: Mutex::default(),
+            dubins: Mutex::default(),
+            legs: Mutex::default(),
+            deviations: Mutex::default(),
+            counts: Default::default(),
+            bytes: Default::default(),
         }
     }
 
@@ -253,23 +212,23 @@ impl RepairMemo {
     }
 
     pub fn stats(&self) -> MemoStats {
-        let (search_hits, search_runs) = self.searches.counts();
-        let (piece_hits, piece_runs) = self.pieces.counts();
-        let (dubins_hits, dubins_runs) = self.dubins.counts();
-        let (leg_hits, leg_runs) = self.legs.counts();
-        let (deviation_hits, deviation_runs) = self.deviations.counts();
+        let c = |i: usize| self.counts[i].load(Ordering::Relaxed);
         MemoStats {
-            search_hits,
-            search_runs,
-            piece_hits,
-            piece_runs,
-            dubins_hits,
-            dubins_runs,
-            leg_hits,
-            leg_runs,
-            deviation_hits,
-            deviation_runs,
+            search_hits: c(SEARCH_HITS),
+            search_runs: c(SEARCH_RUNS),
+            piece_hits: c(PIECE_HITS),
+            piece_runs: c(PIECE_RUNS),
+            dubins_hits: c(DUBINS_HITS),
+            dubins_runs: c(DUBINS_RUNS),
+            leg_hits: c(LEG_HITS),
+            leg_runs: c(LEG_RUNS),
+            deviation_hits: c(DEVIATION_HITS),
+            deviation_runs: c(DEVIATION_RUNS),
         }
+    }
+
+    fn count(&self, i: usize) {
+        self.counts[i].fetch_add(1, Ordering::Relaxed);
     }
 
     /// Bytes held by the entries (keys, answers and the tables' slots), as counted when they
@@ -278,14 +237,19 @@ impl RepairMemo {
         self.bytes.load(Ordering::Relaxed)
     }
 
-    /// Counts a run and stores its entry of about `size` bytes, unless the entry's shard is
-    /// full (its share of [`MAX_ENTRIES`]) or the memo holds [`MAX_BYTES`] already.
-    fn insert<K: std::hash::Hash + Eq, V>(&self, table: &Table<K, V>, k: K, v: V, size: usize) {
-        let mut t = table.shard(&k);
-        t.runs += 1;
-        if t.map.len() < MAX_ENTRIES / SHARDS
+    /// Stores an entry of about `size` bytes unless its table is full ([`MAX_ENTRIES`]) or
+    /// the memo holds [`MAX_BYTES`] already.
+    fn insert<K: std::hash::Hash + Eq, V>(
+        &self,
+        m: &Mutex<FastMap<K, V>>,
+        k: K,
+        v: V,
+        size: usize,
+    ) {
+        let mut t = lock(m);
+        if t.len() < MAX_ENTRIES
             && self.bytes.load(Ordering::Relaxed) + size <= MAX_BYTES
-            && t.map.insert(k, v).is_none()
+            && t.insert(k, v).is_none()
         {
             self.bytes.fetch_add(size, Ordering::Relaxed);
         }
@@ -302,14 +266,12 @@ impl RepairMemo {
         max_expansions: u64,
     ) -> Option<SearchAnswer> {
         let key = search_key(start, goal, plan, region.clone());
-        let mut t = self.searches.shard(&key);
-        let hit = t
-            .map
+        let hit = lock(&self.searches)
             .get(&key)
             .filter(|a| a.expanded <= max_expansions)
             .cloned();
         if hit.is_some() {
-            t.hits += 1;
+            self.count(SEARCH_HITS);
         }
         hit
     }
@@ -324,6 +286,7 @@ impl RepairMemo {
         region: RegionKey,
         answer: SearchAnswer,
     ) {
+        self.count(SEARCH_RUNS);
         let region_bytes = match &region {
             RegionKey::Window(_) => 0,
             RegionKey::BorderLand {
@@ -373,8 +336,10 @@ impl RepairMemo {
         let key_bytes = 16 * key.points.len();
         let extra =
             |v: &Option<Polyline>| key_bytes + 16 * v.as_ref().map_or(0, |p| p.points.len());
-        self.get_or_store(&self.pieces, key, extra, || Some(compute()))
-            .expect("the computation always gives a value")
+        self.get_or_store(&self.pieces, (PIECE_HITS, PIECE_RUNS), key, extra, || {
+            Some(compute())
+        })
+        .expect("the computation always gives a value")
     }
 
     /// The shortest Dubins path from `qa` to `qb` with radius `radius_m`, or `solve()`'s,
@@ -398,6 +363,7 @@ impl RepairMemo {
         let mut failed = None;
         let got = self.get_or_store(
             &self.dubins,
+            (DUBINS_HITS, DUBINS_RUNS),
             key,
             |_| 0,
             || solve().map_err(|e| failed = Some(e)).ok(),
@@ -418,9 +384,15 @@ impl RepairMemo {
         check: impl FnOnce() -> Result<f64, Conflict>,
     ) -> Result<f64, Conflict> {
         let key: LegKey = (leg_bits(leg), clearance_m.to_bits());
-        self.get_or_store(&self.legs, key, |_| 0, || Some(check()))
-            .expect("the check always gives a value")
-            .0
+        self.get_or_store(
+            &self.legs,
+            (LEG_HITS, LEG_RUNS),
+            key,
+            |_| 0,
+            || Some(check()),
+        )
+        .expect("the check always gives a value")
+        .0
     }
 
     /// The largest distance from `leg` to the chord `a -> b`, or `measure()`'s, stored.
@@ -438,30 +410,33 @@ impl RepairMemo {
             b.y_m.to_bits(),
         ];
         let key: DeviationKey = (leg_bits(leg), chord);
-        let got = self.get_or_store(&self.deviations, key, |_| 0, || Some(measure()));
+        let got = self.get_or_store(
+            &self.deviations,
+            (DEVIATION_HITS, DEVIATION_RUNS),
+            key,
+            |_| 0,
+            || Some(measure()),
+        );
         got.expect("the measure always gives a value").0
     }
 
     /// The value stored under `key` in `table`, or `compute()`'s, stored when there is one,
-    /// with whether it came from the table (counted as a hit or a run in the key's shard);
-    /// `extra` is the bytes a value holds beyond the entry itself (heap parts, the key's
-    /// included).
+    /// with whether it came from the table; `hit_run` names the two counters and `extra`
+    /// the bytes a value holds beyond the entry itself (heap parts, the key's included).
     fn get_or_store<K: std::hash::Hash + Eq, V: Clone>(
         &self,
-        table: &Table<K, V>,
+        table: &Mutex<FastMap<K, V>>,
+        (hit, run): (usize, usize),
         key: K,
         extra: impl Fn(&V) -> usize,
         compute: impl FnOnce() -> Option<V>,
     ) -> Option<(V, bool)> {
-        {
-            let mut t = table.shard(&key);
-            if let Some(v) = t.map.get(&key) {
-                let v = v.clone();
-                t.hits += 1;
-                return Some((v, true));
-            }
+        if let Some(v) = lock(table).get(&key) {
+            self.count(hit);
+            return Some((v.clone(), true));
         }
         let v = compute()?;
+        self.count(run);
         let size = std::mem::size_of::<(K, V)>() + SLOT_BYTES + extra(&v);
         self.insert(table, key, v.clone(), size);
         Some((v, false))
@@ -516,6 +491,7 @@ fn lock<T>(m: &Mutex<T>) -> std::sync::MutexGuard<'_, T> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use std::hash::BuildHasher;
 
     #[test]
     fn a_stored_search_is_answered_only_within_the_budget() {
@@ -569,27 +545,26 @@ mod tests {
     #[test]
     fn a_full_table_answers_what_it_holds_and_stores_no_more() {
         let grid = RiskGrid::uniform(4, 4, 5.0, 0.2).unwrap();
-        // Full by count: every shard holds its share, and answers what it holds.
+        // Full by count.
         let memo = RepairMemo::new(&grid);
-        let m: Table<u64, u64> = Table::new();
-        let n = 2 * MAX_ENTRIES as u64;
-        for k in 0..n {
+        let m: Mutex<FastMap<u64, u64>> = Mutex::default();
+        for k in 0..(MAX_ENTRIES as u64 + 10) {
             memo.insert(&m, k, k, 1);
         }
-        let held: Vec<usize> = m.shards.iter().map(|s| lock(&s.0).map.len()).collect();
-        assert!(held.iter().all(|&l| l == MAX_ENTRIES / SHARDS), "{held:?}");
+        {
+            let t = lock(&m);
+            assert_eq!(t.len(), MAX_ENTRIES);
+            assert_eq!(t.get(&5), Some(&5));
+            assert_eq!(t.get(&(MAX_ENTRIES as u64 + 5)), None);
+        }
         assert_eq!(memo.memory_bytes(), MAX_ENTRIES);
-        assert_eq!(m.counts(), (0, n));
-        let stored = (0..n).filter(|k| m.shard(k).map.get(k) == Some(k)).count();
-        assert_eq!(stored, MAX_ENTRIES);
         // Full by bytes.
         let memo = RepairMemo::new(&grid);
-        let m: Table<u64, u64> = Table::new();
+        let m: Mutex<FastMap<u64, u64>> = Mutex::default();
         for k in 0..100u64 {
             memo.insert(&m, k, k, MAX_BYTES / 10);
         }
-        let held: usize = m.shards.iter().map(|s| lock(&s.0).map.len()).sum();
-        assert_eq!(held, 10);
+        assert_eq!(lock(&m).len(), 10);
         assert_eq!(memo.memory_bytes(), 10 * (MAX_BYTES / 10));
     }
 
