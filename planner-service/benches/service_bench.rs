@@ -1345,9 +1345,8 @@ fn setup_tag() -> String {
     )
 }
 
-/// The maps of the delta runs: before and after the no-fly zone, and `M_diff`.
-/// The maps before and after the zone, and the change between them as the planner gets it:
-/// the publisher's delta applied to its map.
+/// The maps of the delta runs, before and after the no-fly zone, and `M_diff` between them as
+/// the planner gets it: the publisher's delta applied to its map.
 fn delta_maps(grid: &RiskGrid) -> anyhow::Result<(VersionedMap, VersionedMap, DiffMap)> {
     let grid1 = with_zone(grid, ZONE)?;
     let delta =

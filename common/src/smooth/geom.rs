@@ -165,14 +165,14 @@ fn cell_of(grid: &RiskGrid, p: Point) -> Cell {
     Cell::new(cx as u32, cy as u32)
 }
 
-/// Pushes the angles `base + k*2pi` that lie in `[lo, hi]`.
 /// The cut angles of an arc walk: on the stack up to [`Cuts::INLINE`] (an arc of a few
 /// cells), on the heap beyond. The same operations as a `Vec` would do, in the same order.
 struct Cuts {
     inline: [f64; Cuts::INLINE],
     n: usize,
-    /// Every cut once there are more than fit inline.
+    /// Every cut, once more were pushed than fit inline (`spilled`).
     spill: Vec<f64>,
+    spilled: bool,
 }
 
 impl Cuts {
@@ -183,23 +183,25 @@ impl Cuts {
             inline: [0.0; Self::INLINE],
             n: 0,
             spill: Vec::new(),
+            spilled: false,
         }
     }
 
     fn push(&mut self, x: f64) {
-        if self.spill.is_empty() && self.n < Self::INLINE {
+        if !self.spilled && self.n < Self::INLINE {
             self.inline[self.n] = x;
             self.n += 1;
         } else {
-            if self.spill.is_empty() {
+            if !self.spilled {
                 self.spill.extend_from_slice(&self.inline[..self.n]);
+                self.spilled = true;
             }
             self.spill.push(x);
         }
     }
 
     fn as_slice(&self) -> &[f64] {
-        if self.spill.is_empty() {
+        if !self.spilled {
             &self.inline[..self.n]
         } else {
             &self.spill
@@ -207,7 +209,7 @@ impl Cuts {
     }
 
     fn as_mut_slice(&mut self) -> &mut [f64] {
-        if self.spill.is_empty() {
+        if !self.spilled {
             &mut self.inline[..self.n]
         } else {
             &mut self.spill
@@ -215,7 +217,7 @@ impl Cuts {
     }
 
     fn truncate(&mut self, len: usize) {
-        if self.spill.is_empty() {
+        if !self.spilled {
             self.n = self.n.min(len);
         } else {
             self.spill.truncate(len);
@@ -252,6 +254,7 @@ impl Cuts {
     }
 }
 
+/// Pushes the angles `base + k*2pi` that lie in `[lo, hi]`.
 fn push_angles(mut out: impl FnMut(f64), base: f64, lo: f64, hi: f64) {
     let k0 = ((lo - base) / TAU).ceil() as i64;
     let k1 = ((hi - base) / TAU).floor() as i64;
@@ -748,7 +751,12 @@ mod tests {
                     _ => rng.range_f64(-2.0, 4.0),
                 })
                 .collect();
-            let (lo, hi) = (-1.0 + round as f64 * 1e-3, 3.0);
+            // Some rounds keep nothing (a range above every value), some of them spilled.
+            let (lo, hi) = if round % 10 == 9 {
+                (10.0, 11.0)
+            } else {
+                (-1.0 + round as f64 * 1e-3, 3.0)
+            };
             let mut v = vals.clone();
             v.retain(|&x| (lo..=hi).contains(&x));
             v.sort_by(f64::total_cmp);
@@ -762,6 +770,10 @@ mod tests {
             c.as_mut_slice().sort_by(f64::total_cmp);
             c.dedup();
             let bits = |s: &[f64]| s.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+            assert_eq!(bits(c.as_slice()), bits(&v), "round {round}");
+            // And it goes on taking values after that, as a Vec would.
+            c.push(7.0);
+            v.push(7.0);
             assert_eq!(bits(c.as_slice()), bits(&v), "round {round}");
         }
     }
