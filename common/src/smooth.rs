@@ -301,7 +301,9 @@ pub struct Trajectory {
     pub min_radius_used_m: f64,
     /// What [`Trajectory::check_for_flight`] found of this curve, for the next check of a
     /// curve that keeps some of its legs. Local to the process that checked it: never sent
-    /// (a received curve has none) and ignored by `==`.
+    /// (a received curve has none) and ignored by `==`. It speaks of these `segments`: code
+    /// that changes a checked curve's legs must reset it (`FlightCheck::default()`), and a
+    /// record must never be copied onto another curve.
     #[serde(skip)]
     pub flight_check: FlightCheck,
 }
@@ -866,8 +868,11 @@ fn same_leg(a: &DubinsPath, b: &DubinsPath) -> bool {
 
 /// Whether a point within `margin_m` of the leg (on a parallel at that distance, say) may lie
 /// in a cell of the box `bb` (`(x0, y0, x1, y1)`, inclusive). Every point of a leg lies within
-/// its length of its start along either axis: its cells within that many cells of its
-/// start's cell, and one more for rounding. A leg that starts off the map may reach anything.
+/// its length of its start along either axis, so with `R` that distance in cells, a point
+/// lies in a column (or row) at most `floor(R) + 1` from the start's cell (the start lies in
+/// the closed cell [`RiskGrid::cell_at`] gives), and a closed-cell touch (within
+/// `los::TOUCH_EPS` of a boundary) reaches one more: `floor(R) + 2`. A leg that starts off
+/// the map may reach anything.
 pub fn leg_may_reach_box(
     grid: &RiskGrid,
     leg: &Segment,
