@@ -367,6 +367,29 @@ pub fn advance(p: Pose, steer: Steer, len: f64, rho: f64) -> Pose {
 }
 
 impl DubinsPath {
+    /// The leg as bits (start pose, radius, word, the three lengths): two legs with the same
+    /// bits are the same curve. A key for exact-input caches and for "kept bit for bit".
+    pub(crate) fn bits(&self) -> [u64; 8] {
+        let word = match self.word {
+            Word::LSL => 0,
+            Word::LSR => 1,
+            Word::RSL => 2,
+            Word::RSR => 3,
+            Word::RLR => 4,
+            Word::LRL => 5,
+        };
+        [
+            self.start.x_m.to_bits(),
+            self.start.y_m.to_bits(),
+            self.start.heading_rad.to_bits(),
+            self.radius_m.to_bits(),
+            word,
+            self.lengths_m[0].to_bits(),
+            self.lengths_m[1].to_bits(),
+            self.lengths_m[2].to_bits(),
+        ]
+    }
+
     /// The shortest of the six words from `q0` to `q1` with turn radius `rho` (metres).
     pub fn shortest(q0: Pose, q1: Pose, rho: f64) -> Result<Self, DubinsError> {
         Self::shortest_among(q0, q1, rho, &Word::ALL)

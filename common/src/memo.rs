@@ -27,7 +27,7 @@ use std::hash::{BuildHasherDefault, Hasher};
 use std::sync::Mutex;
 use std::sync::atomic::{AtomicU64, Ordering};
 
-use crate::dubins::{DubinsError, DubinsPath, Pose, Word};
+use crate::dubins::{DubinsError, DubinsPath, Pose};
 use crate::grid::{Cell, Point, RiskGrid};
 use crate::path::Polyline;
 use crate::postopt::LosCost;
@@ -383,7 +383,7 @@ impl RepairMemo {
         clearance_m: f64,
         check: impl FnOnce() -> Result<f64, Conflict>,
     ) -> Result<f64, Conflict> {
-        let key: LegKey = (leg_bits(leg), clearance_m.to_bits());
+        let key: LegKey = (leg.bits(), clearance_m.to_bits());
         self.get_or_store(
             &self.legs,
             (LEG_HITS, LEG_RUNS),
@@ -409,7 +409,7 @@ impl RepairMemo {
             b.x_m.to_bits(),
             b.y_m.to_bits(),
         ];
-        let key: DeviationKey = (leg_bits(leg), chord);
+        let key: DeviationKey = (leg.bits(), chord);
         let got = self.get_or_store(
             &self.deviations,
             (DEVIATION_HITS, DEVIATION_RUNS),
@@ -441,28 +441,6 @@ impl RepairMemo {
         self.insert(table, key, v.clone(), size);
         Some((v, false))
     }
-}
-
-/// A leg as bits: start pose, radius, word, the three lengths.
-fn leg_bits(leg: &DubinsPath) -> [u64; 8] {
-    let word = match leg.word {
-        Word::LSL => 0,
-        Word::LSR => 1,
-        Word::RSL => 2,
-        Word::RSR => 3,
-        Word::RLR => 4,
-        Word::LRL => 5,
-    };
-    [
-        leg.start.x_m.to_bits(),
-        leg.start.y_m.to_bits(),
-        leg.start.heading_rad.to_bits(),
-        leg.radius_m.to_bits(),
-        word,
-        leg.lengths_m[0].to_bits(),
-        leg.lengths_m[1].to_bits(),
-        leg.lengths_m[2].to_bits(),
-    ]
 }
 
 fn search_key(start: Cell, goal: Cell, plan: &PlanOptions, region: RegionKey) -> SearchKey {

@@ -714,10 +714,16 @@ impl Trajectory {
                 })
             });
             let changed = known.and_then(|(_, diff)| diff.bbox());
+            // The old legs' bits, sorted, when the record can be used.
+            let old_legs = known.map(|(old, _)| {
+                let mut b: Vec<[u64; 8]> = old.segments.iter().map(DubinsPath::bits).collect();
+                b.sort_unstable();
+                b
+            });
             let field = grid.clearance_field();
             let clear = self.segments.iter().all(|seg| {
-                if let Some((old, _)) = known
-                    && old.segments.iter().any(|o| same_leg(o, seg))
+                if let Some(old) = &old_legs
+                    && old.binary_search(&seg.bits()).is_ok()
                     && changed.is_none_or(|bb| !leg_may_reach_box(grid, seg, band, bb))
                 {
                     reused += 1;
@@ -848,22 +854,6 @@ fn leg_is_clear(grid: &RiskGrid, field: &[u8], path: &DubinsPath, clearance_m: f
             half + clearance_m.max(0.0),
         ) || geom::piece_keeps_clearance(grid, piece, clearance_m)
     })
-}
-
-/// Whether two legs are the same curve, bit for bit.
-fn same_leg(a: &DubinsPath, b: &DubinsPath) -> bool {
-    let bits = |l: &DubinsPath| {
-        [
-            l.start.x_m.to_bits(),
-            l.start.y_m.to_bits(),
-            l.start.heading_rad.to_bits(),
-            l.radius_m.to_bits(),
-            l.lengths_m[0].to_bits(),
-            l.lengths_m[1].to_bits(),
-            l.lengths_m[2].to_bits(),
-        ]
-    };
-    a.word == b.word && bits(a) == bits(b)
 }
 
 /// Whether a point within `margin_m` of the leg (on a parallel at that distance, say) may lie

@@ -556,18 +556,7 @@ fn the_flight_check_reusing_kept_legs_answers_as_the_full_one() {
         };
         assert!(c.diff.stamps().is_some());
         let mut curves = vec![c.old.clone()];
-        if let Ok((t, Some(_))) = smooth_spliced(
-            &c.grid,
-            &c.old,
-            &c.old_points,
-            c.s_m,
-            &c.points,
-            &c.opts,
-            &SmoothTuning {
-                start_heading_rad: Some(c.pose.heading_rad),
-                ..SmoothTuning::default()
-            },
-        ) {
+        if let Some((t, Some(_))) = check_splice(&c) {
             curves.push(t);
         }
         for mut t in curves {

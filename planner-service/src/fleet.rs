@@ -739,8 +739,7 @@ impl Fleet {
             ws.ctx.borderland.share(None);
         }
         self.last_shared = memo.as_ref().map(|m| m.stats());
-        if let Some(m) = &memo {
-            let s = m.stats();
+        if let (Some(m), Some(s)) = (&memo, self.last_shared) {
             tracing::debug!(
                 search_hits = s.search_hits,
                 search_runs = s.search_runs,

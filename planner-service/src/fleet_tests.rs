@@ -436,12 +436,10 @@ fn held_curves_carry_the_record_of_their_flight_check() {
     let m = map();
     let mut f = busy_fleet(RepairKind::Borderland, 2, &m, 40);
     let ids: Vec<UavId> = (0..40).map(|i| id(&format!("u{i:03}"))).collect();
-    let curves = |f: &Fleet| -> Vec<common::smooth::Trajectory> {
-        ids.iter()
-            .filter_map(|u| f.held(u)?.path.trajectory.clone())
-            .collect()
-    };
-    let planned = curves(&f);
+    let planned: Vec<_> = ids
+        .iter()
+        .filter_map(|u| f.held(u)?.path.trajectory.as_ref())
+        .collect();
     assert!(planned.len() >= 35, "{} curves", planned.len());
     assert!(planned.iter().all(|t| t.flight_check.is_for(&m.grid)));
     let mut m1 = m.clone();

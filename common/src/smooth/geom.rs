@@ -50,18 +50,11 @@ impl Piece {
 /// The at most three primitives of a Dubins path, without a heap allocation (curve checks
 /// ask for them for every leg they look at).
 #[derive(Debug, Clone, Copy)]
-pub(crate) struct Pieces {
-    v: [Option<Piece>; 3],
-    n: usize,
-}
+pub(crate) struct Pieces([Option<Piece>; 3]);
 
 impl Pieces {
-    fn push(&mut self, p: Piece) {
-        self.v[self.n] = Some(p);
-        self.n += 1;
-    }
     pub(crate) fn iter(&self) -> impl Iterator<Item = &Piece> {
-        self.v[..self.n].iter().flatten()
+        self.0.iter().flatten()
     }
 }
 
@@ -69,16 +62,17 @@ impl IntoIterator for Pieces {
     type Item = Piece;
     type IntoIter = std::iter::Flatten<std::array::IntoIter<Option<Piece>, 3>>;
     fn into_iter(self) -> Self::IntoIter {
-        self.v.into_iter().flatten()
+        self.0.into_iter().flatten()
     }
 }
 
 /// The non-empty primitives of a path, in order.
 pub(crate) fn pieces(path: &DubinsPath) -> Pieces {
-    let mut out = Pieces { v: [None; 3], n: 0 };
+    // Each of the path's three segments in its slot; an empty one stays `None`.
+    let mut out = Pieces([None; 3]);
     let mut p = path.start;
     let rho = path.radius_m;
-    for (steer, len) in path.segments() {
+    for (slot, (steer, len)) in out.0.iter_mut().zip(path.segments()) {
         let end = advance(p, steer, len, rho);
         if len > 0.0 {
             let (s, c) = p.heading_rad.sin_cos();
@@ -100,7 +94,7 @@ pub(crate) fn pieces(path: &DubinsPath) -> Pieces {
                     sweep: -len / rho,
                 },
             };
-            out.push(Piece {
+            *slot = Some(Piece {
                 start: p,
                 steer,
                 len,
