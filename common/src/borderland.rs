@@ -51,10 +51,11 @@ use crate::los;
 use crate::memo::{RegionKey, RepairMemo, SearchAnswer};
 use crate::path::GridPath;
 use crate::path::{Polyline, polyline_metrics};
-use crate::postopt::{post_optimize_with_clearance, simplify_collinear};
+use crate::postopt::{post_optimize_with_clearance, simplify_collinear_indices};
 use crate::repair::{
-    Branch, CurrentPath, FullResult, Outcome, RepairError, RepairOptions, RepairReport, Repaired,
-    StretchReport, finish_full, full_replan, map_plan_error, path_is_clear, prepare,
+    Branch, CurrentPath, FullResult, Outcome, Prepared, RepairError, RepairOptions, RepairReport,
+    Repaired, StretchReport, finish_full, full_replan, map_plan_error, path_is_clear,
+    prepare_segments,
 };
 use crate::search::{Budget, FnRegion, PlanError, Region, Searcher, Window};
 
@@ -175,8 +176,9 @@ pub fn repair(
     opts: &RepairOptions,
     budget: &Budget<'_>,
 ) -> Result<Repaired, RepairError> {
-    let (pos, pos_cell, old_cost, old_valid) = prepare(grid, path, goal)?;
-    let mut report = RepairReport::new(old_cost, old_valid);
+    let prep = prepare_segments(grid, path, goal)?;
+    let (pos, pos_cell, old_cost) = (prep.pos, prep.pos_cell, prep.old_cost);
+    let mut report = RepairReport::new(old_cost, prep.old_valid);
     if grid.is_no_fly(goal) {
         report.outcome = Outcome::NoSolution;
         return Ok(Repaired { path: None, report });
@@ -185,7 +187,12 @@ pub fn repair(
         report.new_cost = Some(old_cost);
         report.outcome = Outcome::Unchanged;
         Ok(Repaired {
-            path: Polyline::new(grid, path.points.clone()),
+            // As `Polyline::new` would measure it: the same terms summed in the same order.
+            path: Some(Polyline {
+                points: path.points.clone(),
+                cost: old_cost,
+                length_m: prep.old_length_m,
+            }),
             report: report.clone(),
         })
     };
@@ -397,39 +404,19 @@ pub fn repair(
         }
     }
 
-    if !need_fallback {
-        // Reconstruct (line 31): old points outside the stretches, pieces inside.
-        let mut out: Vec<Point> = Vec::with_capacity(pts.len());
-        let mut next = 0usize;
-        for (a, b, pl) in &pieces {
-            // Widened stretches may be adjacent (one's last point is the next one's first):
-            // then no old point lies between their pieces, and the shared point, which ends
-            // one piece and starts the next, is dropped by the dedup below.
-            if next <= *a {
-                out.extend_from_slice(&pts[next..*a]);
-            }
-            out.extend_from_slice(&pl.points);
-            next = b + 1;
-        }
-        out.extend_from_slice(&pts[next..]);
-        out.dedup_by(|a, b| a.dist(*b) < 1e-12);
-        let out = simplify_collinear(&out);
-        let end_ok = out.last().and_then(|&p| grid.cell_at(p)) == Some(goal);
-        if end_ok
-            && path_is_clear(grid, &out)
-            && let Some(pl) = Polyline::new(grid, out)
-        {
-            report.new_cost = Some(pl.cost);
-            report.outcome = if pieces.is_empty() {
-                Outcome::Unchanged
-            } else {
-                Outcome::Repaired
-            };
-            return Ok(Repaired {
-                path: Some(pl),
-                report,
-            });
-        }
+    if !need_fallback
+        && let Some(pl) = splice(grid, &path.points, &prep, pts, &origin, &pieces, goal)
+    {
+        report.new_cost = Some(pl.cost);
+        report.outcome = if pieces.is_empty() {
+            Outcome::Unchanged
+        } else {
+            Outcome::Repaired
+        };
+        return Ok(Repaired {
+            path: Some(pl),
+            report,
+        });
     }
     // No local repair: full riskA* from the position.
     let r = full_replan(
@@ -446,6 +433,125 @@ pub fn repair(
         other => other,
     };
     finish_full(r, &mut report, Outcome::Fallback)
+}
+
+/// No original vertex: a densified point, or a point of a piece.
+const NOT_A_VERTEX: u32 = u32::MAX;
+
+/// Reconstruct and simplify (lines 31-32): the held path's points outside the pieces,
+/// `pieces[k] = (a, b, pl)` in place of densified points `a..=b`, collinear points dropped.
+/// `None` when the result misses the goal, leaves the map or touches a no-fly cell.
+///
+/// Beside the pieces only the held path's own vertices are taken: the densified points
+/// between them are collinear, so [`simplify_collinear_indices`] would drop them anyway, and
+/// the result is the same without the scan of a point per cell. A segment of the result that
+/// is, bit for bit, a segment of the held path takes its cost and safety from `prep`, which
+/// walked it on this grid; the others are walked. The cost is summed in order, as
+/// [`Polyline::new`] does, from the same terms.
+#[allow(clippy::too_many_arguments)]
+fn splice(
+    grid: &RiskGrid,
+    held: &[Point],
+    prep: &Prepared,
+    dense: &[Point],
+    origin: &[u32],
+    pieces: &[(usize, usize, Polyline)],
+    goal: Cell,
+) -> Option<Polyline> {
+    let last = dense.len() - 1;
+    // The held path's vertex that densified point `j` is, if any.
+    let vertex = |j: usize| -> u32 {
+        if j == 0 {
+            0
+        } else if j == last {
+            (held.len() - 1) as u32
+        } else if origin[j] != origin[j - 1] {
+            origin[j]
+        } else {
+            NOT_A_VERTEX
+        }
+    };
+    let mut out: Vec<Point> = Vec::with_capacity(held.len() + 16);
+    let mut tag: Vec<u32> = Vec::with_capacity(held.len() + 16);
+    let keep = |out: &mut Vec<Point>, tag: &mut Vec<u32>, from: usize, to: usize| {
+        for j in from..to {
+            let v = vertex(j);
+            if v != NOT_A_VERTEX {
+                out.push(dense[j]);
+                tag.push(v);
+            }
+        }
+    };
+    let mut next = 0usize;
+    for (a, b, pl) in pieces {
+        // Widened stretches may be adjacent (one's last point is the next one's first):
+        // then no old point lies between their pieces, and the shared point, which ends
+        // one piece and starts the next, is dropped by the dedup below.
+        if next <= *a {
+            keep(&mut out, &mut tag, next, *a);
+        }
+        let n = pl.points.len();
+        for (i, &p) in pl.points.iter().enumerate() {
+            // The piece's ends are densified points `a` and `b`.
+            let v = match i {
+                0 => vertex(*a),
+                _ if i == n - 1 => vertex(*b),
+                _ => NOT_A_VERTEX,
+            };
+            out.push(p);
+            tag.push(v);
+        }
+        next = b + 1;
+    }
+    keep(&mut out, &mut tag, next, dense.len());
+    // Zero-length pieces out (as `Vec::dedup_by` on the points would), then collinear points.
+    let mut idx: Vec<usize> = (0..out.len()).collect();
+    idx.dedup_by(|a, b| out[*a].dist2(out[*b]) < 1e-24);
+    let pts: Vec<Point> = idx.iter().map(|&i| out[i]).collect();
+    let kept: Vec<usize> = simplify_collinear_indices(&pts)
+        .into_iter()
+        .map(|i| idx[i])
+        .collect();
+    let points: Vec<Point> = kept.iter().map(|&i| out[i]).collect();
+    if points.last().and_then(|&p| grid.cell_at(p)) != Some(goal) {
+        return None;
+    }
+    if let [p] = points[..] {
+        return grid
+            .cell_at(p)
+            .filter(|&c| !grid.is_no_fly(c))
+            .map(|_| Polyline {
+                points,
+                cost: 0.0,
+                length_m: 0.0,
+            });
+    }
+    let (mut cost, mut length_m) = (0.0, 0.0);
+    for w in kept.windows(2) {
+        let (i, j) = (w[0], w[1]);
+        let (p, q) = (out[i], out[j]);
+        let k = tag[i] as usize;
+        let held_segment =
+            tag[i] != NOT_A_VERTEX && tag[j] as usize == k + 1 && p == held[k] && q == held[k + 1];
+        let (c, clear) = if held_segment {
+            (prep.seg_cost[k], prep.seg_clear[k])
+        } else {
+            (
+                los::exact_cost(grid, p, q)?,
+                los::segment_is_clear(grid, p, q),
+            )
+        };
+        if !clear {
+            return None;
+        }
+        cost += c;
+        length_m += p.dist(q);
+    }
+    Some(Polyline {
+        points,
+        cost,
+        length_m,
+    })
 }
 
 /// The budget left after the expansions already reported.
@@ -1052,6 +1158,102 @@ mod tests {
                 }
             }
         }
+    }
+
+    /// `splice` gives what the plain reconstruction gives: every densified point kept, the
+    /// pieces in, `simplify_collinear`, then the whole path checked and measured. Points,
+    /// cost and length are compared bit for bit, on random held paths (some with straight
+    /// runs and repeated points), pieces and no-fly cells.
+    #[test]
+    fn the_splice_equals_the_plain_reconstruction() {
+        use crate::postopt::simplify_collinear;
+        let mut rng = SplitMix64::new(29);
+        let (mut refused, mut spliced, mut reused) = (0, 0, 0);
+        for _ in 0..3000 {
+            let mut grid = RiskGrid::uniform(40, 30, 5.0, 0.2).unwrap();
+            for _ in 0..rng.below(4) {
+                let c = Cell::new(rng.below(40) as u32, rng.below(30) as u32);
+                grid.set(c, 1.0).unwrap();
+            }
+            let mut rnd = |rng: &mut SplitMix64| {
+                Point::new(rng.range_f64(1.0, 199.0), rng.range_f64(1.0, 149.0))
+            };
+            let n = 2 + rng.below(6) as usize;
+            let mut held: Vec<Point> = (0..n).map(|_| rnd(&mut rng)).collect();
+            if rng.below(3) == 0 {
+                // A vertex in the middle of a straight run, and a repeated point.
+                let k = rng.below(n as u64 - 1) as usize;
+                held.insert(k + 1, held[k].lerp(held[k + 1], 0.5));
+                let r = rng.below(held.len() as u64) as usize;
+                held.insert(r, held[r]);
+            }
+            let Some(goal) = grid.cell_at(*held.last().unwrap()) else {
+                continue;
+            };
+            if grid.is_no_fly(grid.cell_at(held[0]).unwrap()) || grid.is_no_fly(goal) {
+                continue;
+            }
+            let path = CurrentPath::new(held.clone());
+            let prep = prepare_segments(&grid, &path, goal).unwrap();
+            let (dense, origin) = densify(&held, grid.cell_size_m());
+            // Up to two pieces on disjoint (maybe adjacent) ranges of densified points.
+            let mut pieces: Vec<(usize, usize, Polyline)> = Vec::new();
+            let mut from = 0usize;
+            for _ in 0..1 + rng.below(2) {
+                if from + 1 >= dense.len() {
+                    break;
+                }
+                let a = from + rng.below((dense.len() - 1 - from) as u64) as usize;
+                let b = a + 1 + rng.below((dense.len() - 1 - a) as u64).min(6) as usize;
+                let mut pts = vec![dense[a]];
+                for _ in 0..rng.below(3) {
+                    pts.push(rnd(&mut rng));
+                }
+                if rng.below(3) == 0 {
+                    pts.push(dense[a].lerp(dense[b], 0.5)); // straight on
+                }
+                pts.push(dense[b]);
+                pieces.push((a, b, Polyline::new(&grid, pts).unwrap()));
+                from = b;
+            }
+            // The plain reconstruction.
+            let mut out: Vec<Point> = Vec::new();
+            let mut next = 0usize;
+            for (a, b, pl) in &pieces {
+                if next <= *a {
+                    out.extend_from_slice(&dense[next..*a]);
+                }
+                out.extend_from_slice(&pl.points);
+                next = b + 1;
+            }
+            out.extend_from_slice(&dense[next..]);
+            out.dedup_by(|a, b| a.dist(*b) < 1e-12);
+            let out = simplify_collinear(&out);
+            let want = (out.last().and_then(|&p| grid.cell_at(p)) == Some(goal)
+                && path_is_clear(&grid, &out))
+            .then(|| Polyline::new(&grid, out))
+            .flatten();
+            let got = splice(&grid, &held, &prep, &dense, &origin, &pieces, goal);
+            match (&got, &want) {
+                (Some(g), Some(w)) => {
+                    assert_eq!(g.points, w.points);
+                    assert_eq!(g.cost.to_bits(), w.cost.to_bits());
+                    assert_eq!(g.length_m.to_bits(), w.length_m.to_bits());
+                    spliced += 1;
+                    reused += g
+                        .points
+                        .windows(2)
+                        .filter(|s| held.windows(2).any(|h| h == *s))
+                        .count();
+                }
+                (None, None) => refused += 1,
+                _ => panic!("splice {got:?}, plain {want:?}, held {held:?}, pieces {pieces:?}"),
+            }
+        }
+        assert!(
+            spliced > 500 && refused > 200 && reused > 500,
+            "{spliced} spliced, {refused} refused, {reused} held segments kept"
+        );
     }
 
     /// The box test never skips a segment that touches a cell of the box.

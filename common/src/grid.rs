@@ -73,6 +73,11 @@ impl Point {
     pub fn dist(self, o: Point) -> f64 {
         (self.x_m - o.x_m).hypot(self.y_m - o.y_m)
     }
+    /// The squared distance: for comparisons, without [`Self::dist`]'s `hypot`.
+    pub fn dist2(self, o: Point) -> f64 {
+        let (dx, dy) = (self.x_m - o.x_m, self.y_m - o.y_m);
+        dx * dx + dy * dy
+    }
     pub fn lerp(self, o: Point, t: f64) -> Point {
         Point::new(
             self.x_m + (o.x_m - self.x_m) * t,

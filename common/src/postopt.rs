@@ -150,25 +150,35 @@ fn post_optimize_points_with(
 /// Drops interior points where the path goes straight on (within a tiny tolerance).
 /// With the exact cost this leaves cost and length unchanged.
 pub fn simplify_collinear(points: &[Point]) -> Vec<Point> {
+    simplify_collinear_indices(points)
+        .into_iter()
+        .map(|i| points[i])
+        .collect()
+}
+
+/// The indices of the points [`simplify_collinear`] keeps, in order: callers that know
+/// something of each input point (which segment of an older path it starts) keep it.
+pub fn simplify_collinear_indices(points: &[Point]) -> Vec<usize> {
     if points.len() < 3 {
-        return points.to_vec();
+        return (0..points.len()).collect();
     }
-    let mut out = vec![points[0]];
+    let mut out = vec![0];
     for i in 1..points.len() - 1 {
-        let a = *out.last().unwrap_or(&points[0]);
+        let a = points[out.last().copied().unwrap_or(0)];
         let b = points[i];
         let c = points[i + 1];
         let cross = (b.x_m - a.x_m) * (c.y_m - a.y_m) - (b.y_m - a.y_m) * (c.x_m - a.x_m);
         let dot = (b.x_m - a.x_m) * (c.x_m - b.x_m) + (b.y_m - a.y_m) * (c.y_m - b.y_m);
-        let scale = a.dist(b) * b.dist(c);
-        let straight = scale == 0.0 || (cross.abs() <= 1e-9 * scale && dot > 0.0);
+        // |cross| <= 1e-9 |ab| |bc|, squared: no square roots.
+        let scale2 = a.dist2(b) * b.dist2(c);
+        let straight = scale2 == 0.0 || (cross * cross <= 1e-18 * scale2 && dot > 0.0);
         if !straight {
-            out.push(b);
+            out.push(i);
         }
     }
-    out.push(*points.last().unwrap_or(&points[0]));
-    // Remove zero-length pieces.
-    out.dedup_by(|a, b| a.dist(*b) < 1e-12);
+    out.push(points.len() - 1);
+    // Remove zero-length pieces (shorter than 1e-12 m).
+    out.dedup_by(|a, b| points[*a].dist2(points[*b]) < 1e-24);
     out
 }
 

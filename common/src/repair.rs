@@ -13,7 +13,7 @@ use crate::delta::DiffMap;
 use crate::dstar_lite::{DStarError, DStarLite};
 use crate::grid::{Cell, Point, RiskGrid};
 use crate::los;
-use crate::path::{GridPath, Polyline, polyline_metrics};
+use crate::path::{GridPath, Polyline};
 use crate::postopt::{LosCost, post_optimize_with_clearance};
 use crate::search::{Budget, PlanError, PlanOptions, Searcher};
 
@@ -379,6 +379,34 @@ pub(crate) fn prepare(
     path: &CurrentPath,
     goal: Cell,
 ) -> Result<(Point, Cell, f64, bool), RepairError> {
+    let p = prepare_segments(grid, path, goal)?;
+    Ok((p.pos, p.pos_cell, p.old_cost, p.old_valid))
+}
+
+/// The held path checked and measured on the new map, segment by segment.
+pub(crate) struct Prepared {
+    pub pos: Point,
+    pub pos_cell: Cell,
+    /// [`crate::path::polyline_metrics`]'s cost of the whole path, summed in the same order.
+    pub old_cost: f64,
+    /// Its length, likewise.
+    pub old_length_m: f64,
+    /// [`path_is_clear`] of the whole path.
+    pub old_valid: bool,
+    /// `seg_cost[k]` is [`los::exact_cost`] of segment `k`, the sum's terms: a splice that
+    /// keeps segment `k` as it is can take its cost and safety from here instead of walking it
+    /// again.
+    pub seg_cost: Vec<f64>,
+    /// `seg_clear[k]` is [`los::segment_is_clear`] of segment `k`.
+    pub seg_clear: Vec<bool>,
+}
+
+/// [`prepare`], keeping each segment's cost and safety on the new map.
+pub(crate) fn prepare_segments(
+    grid: &RiskGrid,
+    path: &CurrentPath,
+    goal: Cell,
+) -> Result<Prepared, RepairError> {
     let pos = *path.points.first().ok_or(RepairError::EmptyPath)?;
     let pos_cell = grid.cell_at(pos).ok_or(RepairError::PositionOutside {
         x_m: pos.x_m,
@@ -403,11 +431,27 @@ pub(crate) fn prepare(
     if grid.is_no_fly(pos_cell) {
         return Err(RepairError::PositionInNoFly(pos_cell));
     }
-    let (old_cost, _) = polyline_metrics(grid, &path.points).ok_or(RepairError::PathOutside {
-        index: path.points.len() - 1,
-    })?;
-    let old_valid = path_is_clear(grid, &path.points);
-    Ok((pos, pos_cell, old_cost, old_valid))
+    let n = path.points.len() - 1;
+    let (mut seg_cost, mut seg_clear) = (Vec::with_capacity(n), Vec::with_capacity(n));
+    let (mut old_cost, mut old_length_m) = (0.0, 0.0);
+    for w in path.points.windows(2) {
+        let c = los::exact_cost(grid, w[0], w[1]).ok_or(RepairError::PathOutside { index: n })?;
+        old_cost += c;
+        old_length_m += w[0].dist(w[1]);
+        seg_cost.push(c);
+        seg_clear.push(los::segment_is_clear(grid, w[0], w[1]));
+    }
+    // A one-point path: its cell (flyable, checked above) is all there is.
+    let old_valid = seg_clear.iter().all(|&c| c);
+    Ok(Prepared {
+        pos,
+        pos_cell,
+        old_cost,
+        old_length_m,
+        old_valid,
+        seg_cost,
+        seg_clear,
+    })
 }
 
 /// True when every segment stays in the map and touches no no-fly cell (and so does a
