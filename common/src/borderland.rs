@@ -474,10 +474,10 @@ fn splice(
     let mut out: Vec<Point> = Vec::with_capacity(held.len() + 16);
     let mut tag: Vec<u32> = Vec::with_capacity(held.len() + 16);
     let keep = |out: &mut Vec<Point>, tag: &mut Vec<u32>, from: usize, to: usize| {
-        for j in from..to {
+        for (j, &p) in dense.iter().enumerate().take(to).skip(from) {
             let v = vertex(j);
             if v != NOT_A_VERTEX {
-                out.push(dense[j]);
+                out.push(p);
                 tag.push(v);
             }
         }
@@ -1175,7 +1175,7 @@ mod tests {
                 let c = Cell::new(rng.below(40) as u32, rng.below(30) as u32);
                 grid.set(c, 1.0).unwrap();
             }
-            let mut rnd = |rng: &mut SplitMix64| {
+            let rnd = |rng: &mut SplitMix64| {
                 Point::new(rng.range_f64(1.0, 199.0), rng.range_f64(1.0, 149.0))
             };
             let n = 2 + rng.below(6) as usize;
