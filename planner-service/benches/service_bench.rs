@@ -197,6 +197,24 @@ fn sorted(mut v: Vec<f64>) -> Vec<f64> {
     v
 }
 
+/// CPU time so far of process `pid` (a number or `self`), user and system, its ended
+/// threads included (the planner's repair threads end with each change), ns: fields 14 and
+/// 15 of `/proc/<pid>/stat`, in clock ticks of 10 ms.
+fn cpu_ns(pid: &str) -> u64 {
+    let Ok(s) = std::fs::read_to_string(format!("/proc/{pid}/stat")) else {
+        return 0;
+    };
+    // The fields after the command name, which is in parentheses and may hold spaces.
+    let rest = s.rsplit_once(')').map_or("", |(_, r)| r);
+    let f: Vec<u64> = rest
+        .split_whitespace()
+        .skip(11)
+        .take(2)
+        .filter_map(|v| v.parse().ok())
+        .collect();
+    f.iter().sum::<u64>() * 10_000_000
+}
+
 /// Resident set size of this process, bytes (`/proc/self/statm`, field 2, 4 KiB pages).
 fn rss_bytes() -> u64 {
     std::fs::read_to_string("/proc/self/statm")
@@ -337,6 +355,11 @@ impl PlannerProcess {
             child,
             _config: config,
         })
+    }
+
+    /// CPU time of the planner process's threads so far, ns ([`cpu_ns`]).
+    fn cpu_ns(&self) -> u64 {
+        cpu_ns(&self.child.id().to_string())
     }
 
     /// Resident set size of the planner process, bytes.
@@ -924,6 +947,11 @@ struct DeltaRun {
     reasons: std::collections::BTreeMap<String, usize>,
     rss_registered_per_uav: f64,
     rss_repaired_per_uav: f64,
+    /// CPU time of the planner's threads from the event to the last update, ms: less
+    /// noisy than the wall clock on a shared VM, and it counts all of the planner's work.
+    planner_cpu_ms: f64,
+    /// The same for this process (router, publisher, the subscriber of the updates).
+    bench_cpu_ms: f64,
 }
 
 type Arrival = (Instant, Sample);
@@ -1056,6 +1084,7 @@ async fn delta_level(
         .enumerate()
         .map(|(i, id)| (id, i))
         .collect();
+    let (cpu_planner0, cpu_bench0) = (planner.cpu_ns(), cpu_ns("self"));
     let t_event = Instant::now();
     let req = EventRequest {
         request_id: 1,
@@ -1095,6 +1124,8 @@ async fn delta_level(
         first.get_or_insert(at);
         last = last.max(at);
     }
+    run.planner_cpu_ms = planner.cpu_ns().saturating_sub(cpu_planner0) as f64 / 1e6;
+    run.bench_cpu_ms = cpu_ns("self").saturating_sub(cpu_bench0) as f64 / 1e6;
     let mut paths_in = Vec::with_capacity(to_check.len());
     for s in &to_check {
         paths_in.push(net::decode_sample::<PathUpdate>(s)?.path);
@@ -1399,6 +1430,7 @@ async fn child_delta(n: usize, file: &std::path::Path) -> anyhow::Result<serde_j
         "unsafe_paths": run.unsafe_paths,
         "rss_per_uav_registered_bytes": run.rss_registered_per_uav,
         "rss_per_uav_repaired_bytes": run.rss_repaired_per_uav,
+        "planner_cpu_ms": run.planner_cpu_ms, "bench_cpu_ms": run.bench_cpu_ms,
     }))
 }
 
@@ -1486,9 +1518,10 @@ async fn part_delta(
     println!(
         "\n| UAVs | register s | first ms | LAST ms | last from event ms | updated | reasons | \
          unexpected | unsafe | RSS/UAV registered KiB | RSS/UAV repaired KiB | offline fleet \
-         ms | offline RSS/UAV held KiB | offline RSS/UAV repaired KiB |"
+         ms | offline RSS/UAV held KiB | offline RSS/UAV repaired KiB | planner CPU ms | bench \
+         CPU ms |"
     );
-    println!("|---:|---:|---:|---:|---:|---:|---|---:|---:|---:|---:|---:|---:|---:|");
+    println!("|---:|---:|---:|---:|---:|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|");
     for &n in &uavs {
         // A failed Zenoh run (a stall, say) is reported and the offline part still runs.
         let mut row = match run_child(&["--child-delta".into(), n.to_string(), file_arg.clone()]) {
@@ -1515,7 +1548,7 @@ async fn part_delta(
             .unwrap_or_default();
         println!(
             "| {n} | {:.1} | {:.1} | {:.1} | {:.1} | {} | {reasons} | {} | {} | {:.0} | {:.0} | \
-             {:.1} | {:.0} | {:.0} |",
+             {:.1} | {:.0} | {:.0} | {:.1} | {:.1} |",
             f(&row, "register_s"),
             f(&row, "first_update_ms"),
             f(&row, "last_update_ms"),
@@ -1528,6 +1561,8 @@ async fn part_delta(
             f(&row, "offline_fleet_repair_ms"),
             f(&row, "offline_rss_per_uav_held_bytes") / 1024.0,
             f(&row, "offline_rss_per_uav_repaired_bytes") / 1024.0,
+            f(&row, "planner_cpu_ms"),
+            f(&row, "bench_cpu_ms"),
         );
         rows.push(row);
     }
