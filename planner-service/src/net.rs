@@ -318,13 +318,25 @@ pub async fn put_msg<T: WireMessage>(
     cc: CongestionControl,
 ) -> anyhow::Result<()> {
     let bytes = encode(msg, enc)?;
+    put_bytes(session, key, bytes.into(), enc, cc, T::KIND).await
+}
+
+/// [`put_msg`] of a message already encoded in `enc` (`kind` names it in errors).
+pub async fn put_bytes(
+    session: &Session,
+    key: &str,
+    bytes: ZBytes,
+    enc: WireEncoding,
+    cc: CongestionControl,
+    kind: &str,
+) -> anyhow::Result<()> {
     session
         .put(key, bytes)
         .encoding(zenoh_encoding(enc))
         .congestion_control(cc)
         .await
         .map_err(zerr)
-        .with_context(|| format!("putting {} on {key}", T::KIND))
+        .with_context(|| format!("putting {kind} on {key}"))
 }
 
 /// Why a typed query failed.

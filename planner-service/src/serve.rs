@@ -25,11 +25,12 @@ use common::delta::{DiffMap, MapDelta, VersionedMap};
 use common::search::Budget;
 use common::wire::{
     self, ErrorCode, ErrorReply, Heartbeat, Keys, MapSnapshot, PathUpdate, PlanReply, PlanRequest,
-    Role, SnapshotRequest, UavId, UavState, WireEncoding,
+    Role, SnapshotRequest, UavId, UavState, WireEncoding, WireMessage,
 };
 use tokio::sync::{Semaphore, mpsc, watch};
 use tokio::task::JoinSet;
 use zenoh::Session;
+use zenoh::bytes::ZBytes;
 use zenoh::qos::CongestionControl;
 use zenoh::query::Query;
 use zenoh::sample::{Sample, SampleKind};
@@ -488,17 +489,30 @@ async fn publish_update(shared: &Arc<Shared>, up: &PathUpdate, enc: WireEncoding
         map_version = up.map_version,
         "publishing path"
     );
+    let bytes = match wire::encode(up, enc) {
+        Ok(b) => ZBytes::from(b),
+        Err(e) => {
+            tracing::error!("lost path update for {}: {e}", up.uav_id);
+            return;
+        }
+    };
     if let Some(share) = shared.share.get() {
-        share.publishing(&up.uav_id, up.revision);
+        share.publishing(&up.uav_id, up.revision, enc, bytes.clone());
     }
-    if let Err(e) = net::put_msg(&shared.session, &key, up, enc, CongestionControl::Block).await {
+    if let Err(e) = net::put_bytes(
+        &shared.session,
+        &key,
+        bytes,
+        enc,
+        CongestionControl::Block,
+        PathUpdate::KIND,
+    )
+    .await
+    {
         tracing::error!("lost path update for {}: {e:#}", up.uav_id);
     }
-    // A Zenoh put completes without yielding and hands the sample to this session's own
-    // subscribers synchronously; the fleet-sharing subscriber on the path keys is a bounded
-    // FIFO (256) drained by a task that this worker woke. Without a yield, a burst of more
-    // than 256 updates (one delta across many paths) fills it and blocks this worker for good
-    // (seen with 1000 UAVs in service_bench).
+    // A burst of updates (one delta across many paths) gives the worker's other tasks (plan
+    // queries, the sharing task) a turn between two puts.
     tokio::task::yield_now().await;
 }
 

@@ -32,9 +32,9 @@ use common::wire::{
     WireEncoding,
 };
 use serde_json::{Value, json};
-use tokio::sync::{mpsc, watch};
+use tokio::sync::{Notify, mpsc, watch};
 use zenoh::Session;
-use zenoh::bytes::Encoding;
+use zenoh::bytes::{Encoding, ZBytes};
 use zenoh::key_expr::KeyExpr;
 use zenoh::query::{ConsolidationMode, Query, QueryTarget};
 use zenoh::sample::{Locality, Sample, SampleKind};
@@ -73,13 +73,14 @@ pub struct Remembered {
 /// this planner serves. Called without the share's lock held.
 pub type StatusFn = Arc<dyn Fn(&[String]) -> Value + Send + Sync>;
 
-/// A UAV's last published path as it came in: its revision (read from the head of the
-/// payload) and the payload itself, decoded in full only when the UAV is taken over.
+/// A UAV's last published path as it was put: its revision (read from the head of the
+/// payload, or given by this planner when it is ours) and the payload itself, decoded in
+/// full only when the UAV is taken over. `ZBytes` shares the put's buffer: no copy.
 #[derive(Debug)]
 struct Stored {
     revision: u64,
     encoding: WireEncoding,
-    bytes: Vec<u8>,
+    bytes: ZBytes,
 }
 
 /// The first fields of a path update's body.
@@ -96,9 +97,6 @@ struct Inner {
     alive_uavs: BTreeSet<String>,
     /// Since when (ms) each UAV with a remembered path has had no token.
     gone_since: BTreeMap<String, u64>,
-    /// The revision this planner last published for each UAV ([`Share::publishing`]): when
-    /// it comes back on the path key it is our own and needs no re-check by the serve loop.
-    ours: BTreeMap<UavId, u64>,
 }
 
 /// Handle of the sharing task (cheap to clone).
@@ -107,6 +105,9 @@ pub struct Share {
     inner: Arc<Mutex<Inner>>,
     start: Instant,
     me: String,
+    /// Woken by [`Share::publishing`] when one of our UAVs gets its first remembered path:
+    /// the membership changed, and the task reconciles at once, as for a remote one.
+    first_path: Arc<Notify>,
 }
 
 impl std::fmt::Debug for Share {
@@ -145,8 +146,11 @@ impl Share {
             .history(true)
             .await
             .map_err(zerr)?;
+        // The other planners' paths only: ours are remembered as they are put
+        // (`Share::publishing`), without a trip through the session and a copy.
         let path_sub = session
             .declare_subscriber(keys.path_any())
+            .allowed_origin(Locality::Remote)
             .await
             .map_err(zerr)?;
         let status_q = session
@@ -184,10 +188,10 @@ impl Share {
                 last: BTreeMap::new(),
                 alive_uavs: BTreeSet::new(),
                 gone_since: BTreeMap::new(),
-                ours: BTreeMap::new(),
             })),
             start,
             me: me.to_string(),
+            first_path: Arc::new(Notify::new()),
         };
         tracing::info!(
             node = me,
@@ -258,7 +262,7 @@ impl Share {
             let st = g.last.get(uav)?;
             (st.bytes.clone(), st.encoding)
         };
-        match wire::decode::<PathUpdate>(&bytes, encoding) {
+        match wire::decode::<PathUpdate>(&bytes.to_bytes(), encoding) {
             Ok(update) if update.uav_id == *uav => Some(Remembered { update, encoding }),
             Ok(update) => {
                 tracing::warn!("the last path of {uav} is for {}: ignored", update.uav_id);
@@ -271,12 +275,29 @@ impl Share {
         }
     }
 
-    /// Notes that this planner is about to publish `revision` for `uav`. Our own update then
-    /// comes back on the path key without sending the serve loop a re-check, which would wait
-    /// for the state lock: during a large repair, once per streamed update, stalling the
-    /// serve loop's plan queries until the repair ends.
-    pub fn publishing(&self, uav: &UavId, revision: u64) {
-        self.lock().ours.insert(uav.clone(), revision);
+    /// Remembers the update `bytes` (revision `revision` for `uav`, in `encoding`) that this
+    /// planner is about to put. The path subscriber hears the other planners only, so our own
+    /// updates never come back through the session: no copy of each payload, no wake-up of
+    /// this task per update of a burst, and no re-check sent to the serve loop, which would
+    /// wait for the state lock once per streamed update and stall plan queries until the
+    /// repair ends.
+    pub fn publishing(&self, uav: &UavId, revision: u64, encoding: WireEncoding, bytes: ZBytes) {
+        let first = {
+            let mut g = self.lock();
+            let known = g.last.get(uav).map(|r| r.revision);
+            if known.is_none_or(|r| revision > r) {
+                let stored = Stored {
+                    revision,
+                    encoding,
+                    bytes,
+                };
+                g.last.insert(uav.clone(), stored);
+            }
+            known.is_none()
+        };
+        if first {
+            self.first_path.notify_one();
+        }
     }
 
     /// The live planners in this planner's view.
@@ -335,6 +356,7 @@ impl ShareTask {
                     Ok(q) => { self.on_paths_query(q).await; false }
                     Err(_) => break,
                 },
+                _ = self.share.first_path.notified() => true,
                 _ = tick.tick() => true,
             };
             if changed {
@@ -388,14 +410,14 @@ impl ShareTask {
                 return false;
             }
         };
-        let bytes = s.payload().to_bytes();
-        let head: PathHead = match wire::decode_prefix::<PathUpdate, PathHead>(&bytes, encoding) {
-            Ok(h) => h,
-            Err(e) => {
-                tracing::warn!("ignored a path update on {}: {e}", s.key_expr());
-                return false;
-            }
-        };
+        let head: PathHead =
+            match wire::decode_prefix::<PathUpdate, PathHead>(&s.payload().to_bytes(), encoding) {
+                Ok(h) => h,
+                Err(e) => {
+                    tracing::warn!("ignored a path update on {}: {e}", s.key_expr());
+                    return false;
+                }
+            };
         // The key names the UAV; a payload for another UAV is not trusted.
         match self.keys.uav_of(s.key_expr().as_str(), "path") {
             Ok(id) if id == head.uav_id => {}
@@ -417,18 +439,14 @@ impl ShareTask {
                 let stored = Stored {
                     revision: head.revision,
                     encoding,
-                    bytes: bytes.into_owned(),
+                    bytes: s.payload().clone(),
                 };
                 g.last.insert(id.clone(), stored);
             }
-            let own = g.ours.get(&id) == Some(&head.revision);
-            (
-                known.is_none(),
-                newer && !own && g.own.is_serving(id.as_str()),
-            )
+            (known.is_none(), newer && g.own.is_serving(id.as_str()))
         };
         // A newer path for a UAV we serve (another planner's reply in flight while ownership
-        // moved, say): the serve loop continues from it. Our own updates are not sent.
+        // moved, say): the serve loop continues from it. (Our own updates do not come here.)
         if recheck {
             let _ = self.tx.send(Transfer {
                 gained: vec![id.to_string()],
@@ -471,7 +489,7 @@ impl ShareTask {
     /// Answers a query on `<prefix>/uav/<id or *>/path` with the last path of every matching
     /// UAV, each on its own key, as it was published (payload and encoding).
     async fn on_paths_query(&self, q: Query) {
-        let matching: Vec<(String, Vec<u8>, WireEncoding)> = {
+        let matching: Vec<(String, ZBytes, WireEncoding)> = {
             let g = self.share.lock();
             g.last
                 .iter()
@@ -500,13 +518,11 @@ impl ShareTask {
                 last,
                 alive_uavs,
                 gone_since,
-                ours,
             } = &mut *g;
             gone_since.retain(|id, since| {
                 let keep = now.saturating_sub(*since) < FORGET_AFTER_MS;
                 if !keep && let Ok(id) = UavId::new(id.as_str()) {
                     last.remove(&id);
-                    ours.remove(&id);
                 }
                 keep
             });

@@ -281,6 +281,7 @@ async fn planners_share_the_fleet_and_take_over() {
 
     // Exactly one answer per query. Zero answers are possible only inside a hand-off window
     // (planner-b just arrived): retry those; two answers never.
+    let mut planned: BTreeMap<String, u64> = BTreeMap::new();
     for (i, u) in uavs.iter().enumerate() {
         let reply = eventually(
             &format!("a plan for {u}"),
@@ -293,6 +294,7 @@ async fn planners_share_the_fleet_and_take_over() {
         )
         .await;
         assert_eq!(reply.uav_id.as_str(), u);
+        planned.insert(u.to_string(), reply.revision);
         eventually(
             &format!("the path of {u}"),
             Duration::from_secs(5),
@@ -304,6 +306,27 @@ async fn planners_share_the_fleet_and_take_over() {
     let st_b = status(&fleet, "planner-b").await.unwrap();
     assert_eq!(serving(&st_a), of_a);
     assert_eq!(serving(&st_b), of_b);
+    // Both remember every UAV's last path: their own from before it was put, so at once;
+    // the other's once heard.
+    let remembers = |st: &serde_json::Value, u: &str| {
+        st["last_revisions"][u].as_u64() == planned.get(u).copied()
+    };
+    for (st, own) in [(&st_a, &of_a), (&st_b, &of_b)] {
+        for u in own {
+            assert!(remembers(st, u), "{} forgot its own {u}: {st}", st["planner"]);
+        }
+    }
+    for (name, other) in [("planner-a", &of_b), ("planner-b", &of_a)] {
+        eventually(
+            &format!("{name} remembering the other's paths"),
+            Duration::from_secs(5),
+            || async {
+                let st = status(&fleet, name).await?;
+                other.iter().all(|u| remembers(&st, u)).then_some(())
+            },
+        )
+        .await;
+    }
 
     // planner-a leaves: planner-b continues each of its UAVs' last path, revision bumped.
     let before: BTreeMap<String, PathUpdate> = of_a
