@@ -313,7 +313,11 @@ async fn planners_share_the_fleet_and_take_over() {
     };
     for (st, own) in [(&st_a, &of_a), (&st_b, &of_b)] {
         for u in own {
-            assert!(remembers(st, u), "{} forgot its own {u}: {st}", st["planner"]);
+            assert!(
+                remembers(st, u),
+                "{} forgot its own {u}: {st}",
+                st["planner"]
+            );
         }
     }
     for (name, other) in [("planner-a", &of_b), ("planner-b", &of_a)] {
