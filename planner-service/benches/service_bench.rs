@@ -998,9 +998,11 @@ async fn delta_level(
     let (tx, mut paths) = mpsc::unbounded_channel::<Arrival>();
     let _path_sub = within(
         "path subscriber",
-        router.declare_subscriber(keys.path_any()).callback(move |s| {
-            let _ = tx.send((Instant::now(), s));
-        }),
+        router
+            .declare_subscriber(keys.path_any())
+            .callback(move |s| {
+                let _ = tx.send((Instant::now(), s));
+            }),
     )
     .await?
     .map_err(|e| anyhow::anyhow!("{e}"))?;
