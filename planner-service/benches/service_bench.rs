@@ -975,12 +975,7 @@ fn update_head(s: &Sample) -> anyhow::Result<UpdateHead> {
     )?)
 }
 
-/// `router`: the session of the router on `port`. The subscribers of the updates and of the
-/// delta sit on it, one Zenoh hop from the planner, as a UAV's subscriber sits behind its
-/// own link on its own machine: a client session here would add a second TCP hop inside
-/// this process, on the two cores the planner repairs on.
 async fn delta_level(
-    router: &zenoh::Session,
     port: u16,
     grid: &RiskGrid,
     grid1: &RiskGrid,
@@ -998,11 +993,9 @@ async fn delta_level(
     let (tx, mut paths) = mpsc::unbounded_channel::<Arrival>();
     let _path_sub = within(
         "path subscriber",
-        router
-            .declare_subscriber(keys.path_any())
-            .callback(move |s| {
-                let _ = tx.send((Instant::now(), s));
-            }),
+        c.declare_subscriber(keys.path_any()).callback(move |s| {
+            let _ = tx.send((Instant::now(), s));
+        }),
     )
     .await?
     .map_err(|e| anyhow::anyhow!("{e}"))?;
@@ -1010,7 +1003,7 @@ async fn delta_level(
     let da = delta_at.clone();
     let _delta_sub = within(
         "delta subscriber",
-        router.declare_subscriber(keys.delta()).callback(move |_| {
+        c.declare_subscriber(keys.delta()).callback(move |_| {
             da.lock().unwrap().get_or_insert_with(Instant::now);
         }),
     )
@@ -1427,7 +1420,7 @@ async fn child_delta(n: usize, file: &std::path::Path) -> anyhow::Result<serde_j
     let missions = load_missions(file, n)?;
     let port = free_port()?;
     let router = within("router session", net::open(net::loopback_router(port))).await??;
-    let run = delta_level(&router, port, &grid, &map1.grid, &missions, 100 + n as u64).await?;
+    let run = delta_level(port, &grid, &map1.grid, &missions, 100 + n as u64).await?;
     let _ = within("router close", router.close()).await;
     Ok(json!({
         "register_s": run.register_s,
