@@ -199,7 +199,10 @@ fn sorted(mut v: Vec<f64>) -> Vec<f64> {
 
 /// CPU time so far of process `pid` (a number or `self`), user and system, its ended
 /// threads included (the planner's repair threads end with each change), ns: fields 14 and
-/// 15 of `/proc/<pid>/stat`, in clock ticks of 10 ms.
+/// 15 of `/proc/<pid>/stat`, which Linux gives in USER_HZ ticks, 100 per second (10 ms: a
+/// difference of two readings is good to about 20 ms). 0 when the file cannot be read.
+/// Under `SERVICE_BENCH_WRAP` the planner's pid is the tool's, which counts only when the
+/// tool runs the planner in its own process.
 fn cpu_ns(pid: &str) -> u64 {
     let Ok(s) = std::fs::read_to_string(format!("/proc/{pid}/stat")) else {
         return 0;

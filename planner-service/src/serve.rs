@@ -490,26 +490,33 @@ async fn publish_update(shared: &Arc<Shared>, up: &PathUpdate, enc: WireEncoding
         "publishing path"
     );
     let bytes = match wire::encode(up, enc) {
-        Ok(b) => ZBytes::from(b),
+        Ok(mut b) => {
+            // Remembered until the UAV's next update: no spare capacity kept with it.
+            b.shrink_to_fit();
+            ZBytes::from(b)
+        }
         Err(e) => {
             tracing::error!("lost path update for {}: {e}", up.uav_id);
             return;
         }
     };
-    if let Some(share) = shared.share.get() {
-        share.publishing(&up.uav_id, up.revision, enc, bytes.clone());
-    }
-    if let Err(e) = net::put_bytes(
+    let put = net::put_bytes(
         &shared.session,
         &key,
-        bytes,
+        bytes.clone(),
         enc,
         CongestionControl::Block,
         PathUpdate::KIND,
     )
-    .await
-    {
-        tracing::error!("lost path update for {}: {e:#}", up.uav_id);
+    .await;
+    match put {
+        // Only an update that went out is offered to the other planners.
+        Ok(()) => {
+            if let Some(share) = shared.share.get() {
+                share.published(&up.uav_id, up.revision, enc, bytes);
+            }
+        }
+        Err(e) => tracing::error!("lost path update for {}: {e:#}", up.uav_id),
     }
     // A burst of updates (one delta across many paths) gives the worker's other tasks (plan
     // queries, the sharing task) a turn between two puts.

@@ -61,7 +61,8 @@ const RECONCILE_EVERY: Duration = Duration::from_millis(100);
 /// A UAV whose token has been gone this long is forgotten (its last path with it).
 const FORGET_AFTER_MS: u64 = 60_000;
 
-/// A UAV's last published path, as heard on its path key.
+/// A UAV's last published path: as put by this planner, or as heard from another on the
+/// UAV's path key.
 #[derive(Debug, Clone)]
 pub struct Remembered {
     pub update: PathUpdate,
@@ -73,9 +74,10 @@ pub struct Remembered {
 /// this planner serves. Called without the share's lock held.
 pub type StatusFn = Arc<dyn Fn(&[String]) -> Value + Send + Sync>;
 
-/// A UAV's last published path as it was put: its revision (read from the head of the
-/// payload, or given by this planner when it is ours) and the payload itself, decoded in
-/// full only when the UAV is taken over. `ZBytes` shares the put's buffer: no copy.
+/// A UAV's last published path: its revision (read from the head of the payload, or given
+/// by this planner when it is ours) and the payload itself, decoded in full only when the UAV
+/// is taken over. Ours is the put's own buffer, shared; a heard one is copied out of the
+/// receive buffer (a slice of it would keep the whole pooled buffer, up to 64 KiB, alive).
 #[derive(Debug)]
 struct Stored {
     revision: u64,
@@ -105,7 +107,7 @@ pub struct Share {
     inner: Arc<Mutex<Inner>>,
     start: Instant,
     me: String,
-    /// Woken by [`Share::publishing`] when one of our UAVs gets its first remembered path:
+    /// Woken by [`Share::published`] when one of our UAVs gets its first remembered path:
     /// the membership changed, and the task reconciles at once, as for a remote one.
     first_path: Arc<Notify>,
 }
@@ -147,7 +149,7 @@ impl Share {
             .await
             .map_err(zerr)?;
         // The other planners' paths only: ours are remembered as they are put
-        // (`Share::publishing`), without a trip through the session and a copy.
+        // (`Share::published`), without a trip through the session and a copy.
         let path_sub = session
             .declare_subscriber(keys.path_any())
             .allowed_origin(Locality::Remote)
@@ -276,12 +278,12 @@ impl Share {
     }
 
     /// Remembers the update `bytes` (revision `revision` for `uav`, in `encoding`) that this
-    /// planner is about to put. The path subscriber hears the other planners only, so our own
+    /// planner has just put. The path subscriber hears the other planners only, so our own
     /// updates never come back through the session: no copy of each payload, no wake-up of
     /// this task per update of a burst, and no re-check sent to the serve loop, which would
     /// wait for the state lock once per streamed update and stall plan queries until the
     /// repair ends.
-    pub fn publishing(&self, uav: &UavId, revision: u64, encoding: WireEncoding, bytes: ZBytes) {
+    pub fn published(&self, uav: &UavId, revision: u64, encoding: WireEncoding, bytes: ZBytes) {
         let first = {
             let mut g = self.lock();
             let known = g.last.get(uav).map(|r| r.revision);
@@ -439,7 +441,7 @@ impl ShareTask {
                 let stored = Stored {
                     revision: head.revision,
                     encoding,
-                    bytes: s.payload().clone(),
+                    bytes: ZBytes::from(s.payload().to_bytes().into_owned()),
                 };
                 g.last.insert(id.clone(), stored);
             }

@@ -306,27 +306,17 @@ async fn planners_share_the_fleet_and_take_over() {
     let st_b = status(&fleet, "planner-b").await.unwrap();
     assert_eq!(serving(&st_a), of_a);
     assert_eq!(serving(&st_b), of_b);
-    // Both remember every UAV's last path: their own from before it was put, so at once;
-    // the other's once heard.
+    // Both remember every UAV's last path: their own as put, the other's as heard.
     let remembers = |st: &serde_json::Value, u: &str| {
         st["last_revisions"][u].as_u64() == planned.get(u).copied()
     };
-    for (st, own) in [(&st_a, &of_a), (&st_b, &of_b)] {
-        for u in own {
-            assert!(
-                remembers(st, u),
-                "{} forgot its own {u}: {st}",
-                st["planner"]
-            );
-        }
-    }
-    for (name, other) in [("planner-a", &of_b), ("planner-b", &of_a)] {
+    for name in ["planner-a", "planner-b"] {
         eventually(
-            &format!("{name} remembering the other's paths"),
+            &format!("{name} remembering every UAV's last path"),
             Duration::from_secs(5),
             || async {
                 let st = status(&fleet, name).await?;
-                other.iter().all(|u| remembers(&st, u)).then_some(())
+                uavs.iter().all(|u| remembers(&st, u)).then_some(())
             },
         )
         .await;
