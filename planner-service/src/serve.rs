@@ -518,8 +518,8 @@ async fn publish_update(shared: &Arc<Shared>, up: &PathUpdate, enc: WireEncoding
         }
         Err(e) => tracing::error!("lost path update for {}: {e:#}", up.uav_id),
     }
-    // A burst of updates (one delta across many paths) gives the worker's other tasks (plan
-    // queries, the sharing task) a turn between two puts.
+    // In a burst of updates (one delta across many paths), the worker's other tasks (plan
+    // queries, the sharing task) get a turn between two puts.
     tokio::task::yield_now().await;
 }
 

@@ -148,7 +148,7 @@ impl Share {
             .history(true)
             .await
             .map_err(zerr)?;
-        // The other planners' paths only: ours are remembered as they are put
+        // The other planners' paths only: ours are remembered once they are put
         // (`Share::published`), without a trip through the session and a copy.
         let path_sub = session
             .declare_subscriber(keys.path_any())
