@@ -178,7 +178,7 @@ pub fn repair(
 ) -> Result<Repaired, RepairError> {
     let prep = prepare_segments(grid, path, goal)?;
     let (pos, pos_cell, old_cost) = (prep.pos, prep.pos_cell, prep.old_cost);
-    let mut report = RepairReport::new(old_cost, prep.old_valid);
+    let mut report = RepairReport::new(old_cost, prep.old_valid());
     if grid.is_no_fly(goal) {
         report.outcome = Outcome::NoSolution;
         return Ok(Repaired { path: None, report });

@@ -380,7 +380,7 @@ pub(crate) fn prepare(
     goal: Cell,
 ) -> Result<(Point, Cell, f64, bool), RepairError> {
     let p = prepare_segments(grid, path, goal)?;
-    Ok((p.pos, p.pos_cell, p.old_cost, p.old_valid))
+    Ok((p.pos, p.pos_cell, p.old_cost, p.old_valid()))
 }
 
 /// The held path checked and measured on the new map, segment by segment.
@@ -391,14 +391,20 @@ pub(crate) struct Prepared {
     pub old_cost: f64,
     /// Its length, likewise.
     pub old_length_m: f64,
-    /// [`path_is_clear`] of the whole path.
-    pub old_valid: bool,
     /// `seg_cost[k]` is [`los::exact_cost`] of segment `k`, the sum's terms: a splice that
     /// keeps segment `k` as it is can take its cost and safety from here instead of walking it
     /// again.
     pub seg_cost: Vec<f64>,
     /// `seg_clear[k]` is [`los::segment_is_clear`] of segment `k`.
     pub seg_clear: Vec<bool>,
+}
+
+impl Prepared {
+    /// [`path_is_clear`] of the whole path. A one-point path has no segment: its cell,
+    /// flyable (checked by [`prepare_segments`]), is all there is.
+    pub fn old_valid(&self) -> bool {
+        self.seg_clear.iter().all(|&c| c)
+    }
 }
 
 /// [`prepare`], keeping each segment's cost and safety on the new map.
@@ -441,14 +447,11 @@ pub(crate) fn prepare_segments(
         seg_cost.push(c);
         seg_clear.push(los::segment_is_clear(grid, w[0], w[1]));
     }
-    // A one-point path: its cell (flyable, checked above) is all there is.
-    let old_valid = seg_clear.iter().all(|&c| c);
     Ok(Prepared {
         pos,
         pos_cell,
         old_cost,
         old_length_m,
-        old_valid,
         seg_cost,
         seg_clear,
     })
