@@ -30,6 +30,14 @@ pub fn floor_to_i64(x: f64) -> i64 {
     t.saturating_sub(((t as f64) > x) as i64)
 }
 
+/// `x.ceil() as i64`, the same value for every `x`, without the library call (see
+/// [`floor_to_i64`]).
+#[inline(always)]
+pub fn ceil_to_i64(x: f64) -> i64 {
+    let t = x as i64;
+    t.saturating_add(((t as f64) < x) as i64)
+}
+
 /// A grid cell: `x` = column, `y` = row from the top of the map file.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
 pub struct Cell {
@@ -656,7 +664,7 @@ mod tests {
     }
 
     #[test]
-    fn floor_to_i64_is_floor_as_i64() {
+    fn floor_and_ceil_to_i64_are_floor_and_ceil_as_i64() {
         let mut rng = crate::rng::SplitMix64::new(3);
         let mut xs = vec![
             0.0,
@@ -693,6 +701,7 @@ mod tests {
         }
         for x in xs {
             assert_eq!(floor_to_i64(x), x.floor() as i64, "{x:e}");
+            assert_eq!(ceil_to_i64(x), x.ceil() as i64, "{x:e}");
         }
     }
 

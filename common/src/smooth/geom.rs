@@ -11,7 +11,7 @@
 use std::f64::consts::{FRAC_PI_2, TAU};
 
 use crate::dubins::{DubinsPath, Pose, Steer, advance};
-use crate::grid::{Cell, Point, RiskGrid};
+use crate::grid::{Cell, Point, RiskGrid, ceil_to_i64, floor_to_i64};
 use crate::los::{self, TOUCH_EPS};
 
 /// One primitive of a Dubins path in world coordinates.
@@ -125,8 +125,8 @@ fn inside(grid: &RiskGrid, p: Point) -> bool {
 fn cells_at(grid: &RiskGrid, p: Point, mut f: impl FnMut(Cell) -> bool) -> bool {
     let (u, w) = to_uw(grid, p);
     let (wd, hd) = (grid.width() as i64, grid.height() as i64);
-    for cx in ((u - TOUCH_EPS).floor() as i64)..=((u + TOUCH_EPS).floor() as i64) {
-        for cy in ((w - TOUCH_EPS).floor() as i64)..=((w + TOUCH_EPS).floor() as i64) {
+    for cx in floor_to_i64(u - TOUCH_EPS)..=floor_to_i64(u + TOUCH_EPS) {
+        for cy in floor_to_i64(w - TOUCH_EPS)..=floor_to_i64(w + TOUCH_EPS) {
             if (0..wd).contains(&cx) && (0..hd).contains(&cy) && !f(Cell::new(cx as u32, cy as u32))
             {
                 return false;
@@ -154,35 +154,35 @@ pub(crate) fn no_fly_at(grid: &RiskGrid, p: Point) -> Result<Option<Cell>, ()> {
 /// The cell whose open square contains `p` (clamped to the map).
 fn cell_of(grid: &RiskGrid, p: Point) -> Cell {
     let (u, w) = to_uw(grid, p);
-    let cx = crate::grid::floor_to_i64(u).clamp(0, grid.width() as i64 - 1);
-    let cy = crate::grid::floor_to_i64(w).clamp(0, grid.height() as i64 - 1);
+    let cx = floor_to_i64(u).clamp(0, grid.width() as i64 - 1);
+    let cy = floor_to_i64(w).clamp(0, grid.height() as i64 - 1);
     Cell::new(cx as u32, cy as u32)
 }
 
-/// The cut angles of an arc walk: on the stack up to [`Cuts::INLINE`] (an arc of a few
-/// cells), on the heap beyond. The same operations as a `Vec` would do, in the same order.
-struct Cuts {
-    inline: [f64; Cuts::INLINE],
+/// The cuts of an arc walk: on the stack up to [`Cuts::INLINE`] (an arc of a few cells), on
+/// the heap beyond. The same operations as a `Vec` would do, in the same order.
+struct Cuts<T: Copy + Default> {
+    inline: [T; INLINE_CUTS],
     n: usize,
     /// Every cut, once more were pushed than fit inline (`spilled`).
-    spill: Vec<f64>,
+    spill: Vec<T>,
     spilled: bool,
 }
 
-impl Cuts {
-    const INLINE: usize = 48;
+const INLINE_CUTS: usize = 48;
 
+impl<T: Copy + Default> Cuts<T> {
     fn new() -> Self {
         Self {
-            inline: [0.0; Self::INLINE],
+            inline: [T::default(); INLINE_CUTS],
             n: 0,
             spill: Vec::new(),
             spilled: false,
         }
     }
 
-    fn push(&mut self, x: f64) {
-        if !self.spilled && self.n < Self::INLINE {
+    fn push(&mut self, x: T) {
+        if !self.spilled && self.n < INLINE_CUTS {
             self.inline[self.n] = x;
             self.n += 1;
         } else {
@@ -194,7 +194,7 @@ impl Cuts {
         }
     }
 
-    fn as_slice(&self) -> &[f64] {
+    fn as_slice(&self) -> &[T] {
         if !self.spilled {
             &self.inline[..self.n]
         } else {
@@ -202,7 +202,7 @@ impl Cuts {
         }
     }
 
-    fn as_mut_slice(&mut self) -> &mut [f64] {
+    fn as_mut_slice(&mut self) -> &mut [T] {
         if !self.spilled {
             &mut self.inline[..self.n]
         } else {
@@ -219,11 +219,11 @@ impl Cuts {
     }
 
     /// `Vec::retain`.
-    fn retain(&mut self, keep: impl Fn(f64) -> bool) {
+    fn retain(&mut self, keep: impl Fn(&T) -> bool) {
         let s = self.as_mut_slice();
         let mut k = 0;
         for i in 0..s.len() {
-            if keep(s[i]) {
+            if keep(&s[i]) {
                 s[k] = s[i];
                 k += 1;
             }
@@ -231,15 +231,15 @@ impl Cuts {
         self.truncate(k);
     }
 
-    /// `Vec::dedup`: drops a value equal (`==`) to the last one kept.
-    fn dedup(&mut self) {
+    /// `Vec::dedup_by`: drops an element `same` as the last one kept.
+    fn dedup_by(&mut self, same: impl Fn(&T, &T) -> bool) {
         let s = self.as_mut_slice();
         if s.is_empty() {
             return;
         }
         let mut k = 1;
         for i in 1..s.len() {
-            if s[i] != s[k - 1] {
+            if !same(&s[i], &s[k - 1]) {
                 s[k] = s[i];
                 k += 1;
             }
@@ -248,10 +248,17 @@ impl Cuts {
     }
 }
 
+/// A cut of an arc: its angle on the circle and its point.
+#[derive(Debug, Clone, Copy, Default)]
+struct Cut {
+    phi: f64,
+    p: Point,
+}
+
 /// Pushes the angles `base + k*2pi` that lie in `[lo, hi]`.
 fn push_angles(mut out: impl FnMut(f64), base: f64, lo: f64, hi: f64) {
-    let k0 = ((lo - base) / TAU).ceil() as i64;
-    let k1 = ((hi - base) / TAU).floor() as i64;
+    let k0 = ceil_to_i64((lo - base) / TAU);
+    let k1 = floor_to_i64((hi - base) / TAU);
     for k in k0..=k1 {
         out(base + k as f64 * TAU);
     }
@@ -300,44 +307,103 @@ fn walk_arc(
     } else {
         (a0 + sweep, a0)
     };
-    let at = |phi: f64| Point::new(c.x_m + r * phi.cos(), c.y_m + r * phi.sin());
-    let mut cuts = Cuts::new();
-    cuts.push(lo);
-    cuts.push(hi);
+    // Each cut carries its point, computed without a sine or cosine where its angle comes from
+    // a grid line or an axis (a walk computes a few per cell crossed, and the library's
+    // `sin_cos` was the largest single cost of the leg checks).
+    let at = |phi: f64| {
+        let (s, co) = phi.sin_cos();
+        Point::new(c.x_m + r * co, c.y_m + r * s)
+    };
+    let mut cuts: Cuts<Cut> = Cuts::new();
+    cuts.push(Cut { phi: lo, p: at(lo) });
+    cuts.push(Cut { phi: hi, p: at(hi) });
     // Extreme points: the curve's nearest approach to lines it does not cross.
-    let q0 = (lo / FRAC_PI_2).ceil() as i64;
-    let q1 = (hi / FRAC_PI_2).floor() as i64;
-    for q in q0..=q1 {
-        cuts.push(q as f64 * FRAC_PI_2);
+    for q in ceil_to_i64(lo / FRAC_PI_2)..=floor_to_i64(hi / FRAC_PI_2) {
+        let p = match q.rem_euclid(4) {
+            0 => Point::new(c.x_m + r, c.y_m),
+            1 => Point::new(c.x_m, c.y_m + r),
+            2 => Point::new(c.x_m - r, c.y_m),
+            _ => Point::new(c.x_m, c.y_m - r),
+        };
+        cuts.push(Cut {
+            phi: q as f64 * FRAC_PI_2,
+            p,
+        });
     }
     // Bounding box of the arc, from its ends and extreme points.
     let (mut x0, mut x1, mut y0, mut y1) = (f64::MAX, f64::MIN, f64::MAX, f64::MIN);
-    for &phi in cuts.as_slice() {
-        let p = at(phi);
-        x0 = x0.min(p.x_m);
-        x1 = x1.max(p.x_m);
-        y0 = y0.min(p.y_m);
-        y1 = y1.max(p.y_m);
+    for cut in cuts.as_slice() {
+        x0 = x0.min(cut.p.x_m);
+        x1 = x1.max(cut.p.x_m);
+        y0 = y0.min(cut.p.y_m);
+        y1 = y1.max(cut.p.y_m);
     }
-    for k in ((x0 / cs).ceil() as i64)..=((x1 / cs).floor() as i64) {
-        let b = ((k as f64 * cs - c.x_m) / r).clamp(-1.0, 1.0).acos();
-        push_angles(|x| cuts.push(x), b, lo, hi);
-        push_angles(|x| cuts.push(x), -b, lo, hi);
+    // A column line x = k cs meets the circle at angles +-acos(v), v = (x - cx) / r, where
+    // the sine is +-sqrt(1 - v^2); a row line y = k cs at asin(v) and pi - asin(v), where the
+    // cosine is +-sqrt(1 - v^2).
+    for k in ceil_to_i64(x0 / cs)..=floor_to_i64(x1 / cs) {
+        let x = k as f64 * cs;
+        let v = ((x - c.x_m) / r).clamp(-1.0, 1.0);
+        let (b, h) = (v.acos(), r * (1.0 - v * v).sqrt());
+        push_angles(
+            |phi| {
+                cuts.push(Cut {
+                    phi,
+                    p: Point::new(x, c.y_m + h),
+                })
+            },
+            b,
+            lo,
+            hi,
+        );
+        push_angles(
+            |phi| {
+                cuts.push(Cut {
+                    phi,
+                    p: Point::new(x, c.y_m - h),
+                })
+            },
+            -b,
+            lo,
+            hi,
+        );
     }
-    for k in ((y0 / cs).ceil() as i64)..=((y1 / cs).floor() as i64) {
-        let b = ((k as f64 * cs - c.y_m) / r).clamp(-1.0, 1.0).asin();
-        push_angles(|x| cuts.push(x), b, lo, hi);
-        push_angles(|x| cuts.push(x), std::f64::consts::PI - b, lo, hi);
+    for k in ceil_to_i64(y0 / cs)..=floor_to_i64(y1 / cs) {
+        let y = k as f64 * cs;
+        let v = ((y - c.y_m) / r).clamp(-1.0, 1.0);
+        let (b, h) = (v.asin(), r * (1.0 - v * v).sqrt());
+        push_angles(
+            |phi| {
+                cuts.push(Cut {
+                    phi,
+                    p: Point::new(c.x_m + h, y),
+                })
+            },
+            b,
+            lo,
+            hi,
+        );
+        push_angles(
+            |phi| {
+                cuts.push(Cut {
+                    phi,
+                    p: Point::new(c.x_m - h, y),
+                })
+            },
+            std::f64::consts::PI - b,
+            lo,
+            hi,
+        );
     }
-    cuts.retain(|phi| (lo..=hi).contains(&phi));
-    cuts.as_mut_slice().sort_by(f64::total_cmp);
-    cuts.dedup();
+    cuts.retain(|cut| (lo..=hi).contains(&cut.phi));
+    cuts.as_mut_slice().sort_by(|x, y| x.phi.total_cmp(&y.phi));
+    cuts.dedup_by(|x, y| x.phi == y.phi);
     let cuts = cuts.as_mut_slice();
     if sweep < 0.0 {
         cuts.reverse();
     }
-    for (i, &phi) in cuts.iter().enumerate() {
-        let p = at(phi);
+    for (i, cut) in cuts.iter().enumerate() {
+        let p = cut.p;
         if !inside(grid, p) {
             f(Touch::Outside { at: p });
             return false;
@@ -351,10 +417,21 @@ fn walk_arc(
         }) {
             return false;
         }
-        if let Some(&next) = cuts.get(i + 1) {
-            let d = (next - phi).abs();
+        if let Some(next) = cuts.get(i + 1) {
+            let d = (next.phi - cut.phi).abs();
             if d > 0.0 {
-                let m = at(0.5 * (phi + next));
+                // The arc's middle between the two cuts: on the bisector of their radii (they
+                // are at most a quarter turn apart, the extreme points being cuts).
+                let (vx, vy) = (
+                    p.x_m + next.p.x_m - 2.0 * c.x_m,
+                    p.y_m + next.p.y_m - 2.0 * c.y_m,
+                );
+                let n = (vx * vx + vy * vy).sqrt();
+                let m = if n > 1e-12 * r {
+                    Point::new(c.x_m + vx * (r / n), c.y_m + vy * (r / n))
+                } else {
+                    at(0.5 * (cut.phi + next.phi))
+                };
                 let cell = cell_of(grid, m);
                 if !f(Touch::Cell {
                     cell,
@@ -755,14 +832,14 @@ mod tests {
             v.retain(|&x| (lo..=hi).contains(&x));
             v.sort_by(f64::total_cmp);
             v.dedup();
-            let mut c = Cuts::new();
+            let mut c: Cuts<f64> = Cuts::new();
             for &x in &vals {
                 c.push(x);
             }
             assert_eq!(c.as_slice(), vals.as_slice());
-            c.retain(|x| (lo..=hi).contains(&x));
+            c.retain(|x| (lo..=hi).contains(x));
             c.as_mut_slice().sort_by(f64::total_cmp);
-            c.dedup();
+            c.dedup_by(|x, y| x == y);
             let bits = |s: &[f64]| s.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
             assert_eq!(bits(c.as_slice()), bits(&v), "round {round}");
             // And it goes on taking values after that, as a Vec would.
