@@ -231,8 +231,10 @@ type V2 = (f64, f64);
 fn sub(a: V2, b: V2) -> V2 {
     (a.0 - b.0, a.1 - b.1)
 }
+/// The length of `v`, as `sqrt(x^2 + y^2)`: poses are map coordinates, far from overflow, and
+/// `hypot` costs ten times as much.
 fn norm(v: V2) -> f64 {
-    v.0.hypot(v.1)
+    (v.0 * v.0 + v.1 * v.1).sqrt()
 }
 fn angle(v: V2) -> f64 {
     v.1.atan2(v.0)

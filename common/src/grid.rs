@@ -78,10 +78,13 @@ impl Point {
     pub const fn new(x_m: f64, y_m: f64) -> Self {
         Self { x_m, y_m }
     }
+    /// The Euclidean distance, as the square root of [`Self::dist2`]: within an ulp of
+    /// `hypot`, whose guard against overflow no map coordinate needs, at a tenth of its cost
+    /// (it was a few per cent of a repair's instructions).
     pub fn dist(self, o: Point) -> f64 {
-        (self.x_m - o.x_m).hypot(self.y_m - o.y_m)
+        self.dist2(o).sqrt()
     }
-    /// The squared distance: for comparisons, without [`Self::dist`]'s `hypot`.
+    /// The squared distance: for comparisons, without [`Self::dist`]'s square root.
     pub fn dist2(self, o: Point) -> f64 {
         let (dx, dy) = (self.x_m - o.x_m, self.y_m - o.y_m);
         dx * dx + dy * dy

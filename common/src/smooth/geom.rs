@@ -527,23 +527,37 @@ pub(crate) fn max_dist_to_segment(piece: &Piece, a: Point, b: Point) -> f64 {
             } else {
                 (a0 + sweep, a0)
             };
-            let mut cand = Angles::default();
-            cand.push(lo);
-            cand.push(hi);
-            let normal = (b.y_m - a.y_m).atan2(b.x_m - a.x_m) + FRAC_PI_2;
-            let from_a = (a.y_m - c.y_m).atan2(a.x_m - c.x_m);
-            let from_b = (b.y_m - c.y_m).atan2(b.x_m - c.x_m);
-            for base in [normal, from_a, from_b] {
-                push_angles(|x| cand.push(x), base, lo, hi);
-                push_angles(|x| cand.push(x), base + std::f64::consts::PI, lo, hi);
+            let at = |phi: f64| {
+                let (s, co) = phi.sin_cos();
+                Point::new(c.x_m + r * co, c.y_m + r * s)
+            };
+            let mut best = dist_to_segment(a, b, at(lo)).max(dist_to_segment(a, b, at(hi)));
+            // The other candidates are the arc's points in three directions from the centre
+            // and their opposites; a direction's point is the centre plus `r` times its unit
+            // vector (no sine or cosine), and its angle says whether the arc holds it.
+            let (ex, ey) = (b.x_m - a.x_m, b.y_m - a.y_m);
+            for (vx, vy) in [
+                (-ey, ex),
+                (a.x_m - c.x_m, a.y_m - c.y_m),
+                (b.x_m - c.x_m, b.y_m - c.y_m),
+            ] {
+                let n = (vx * vx + vy * vy).sqrt();
+                let base = vy.atan2(vx);
+                for (sign, phi) in [(1.0, base), (-1.0, base + std::f64::consts::PI)] {
+                    let mut held = false;
+                    push_angles(|_| held = true, phi, lo, hi);
+                    if held {
+                        let p = if n > 0.0 {
+                            let k = sign * r / n;
+                            Point::new(c.x_m + k * vx, c.y_m + k * vy)
+                        } else {
+                            at(phi)
+                        };
+                        best = best.max(dist_to_segment(a, b, p));
+                    }
+                }
             }
-            cand.as_slice()
-                .iter()
-                .map(|&phi| {
-                    let p = Point::new(c.x_m + r * phi.cos(), c.y_m + r * phi.sin());
-                    dist_to_segment(a, b, p)
-                })
-                .fold(0.0, f64::max)
+            best
         }
     }
 }
@@ -586,32 +600,6 @@ pub(crate) fn max_dist_to_segment_bound(hull: &Hull, a: Point, b: Point) -> f64 
         Hull::Line(p, q) => dist_to_segment(a, b, p).max(dist_to_segment(a, b, q)),
         Hull::Minor(p, q, sag) => dist_to_segment(a, b, p).max(dist_to_segment(a, b, q)) + sag,
         Hull::Disk(c, r) => dist_to_segment(a, b, c) + r,
-    }
-}
-
-/// The candidate angles of [`max_dist_to_segment`] without a heap allocation: the two ends
-/// and each of six directions at most twice (a piece turns at most once round its circle, so
-/// its angle range is at most a turn wide): 14, with room to spare.
-#[derive(Default)]
-struct Angles {
-    v: [f64; 32],
-    n: usize,
-}
-
-impl Angles {
-    fn push(&mut self, x: f64) {
-        debug_assert!(
-            self.n < self.v.len(),
-            "more candidate angles than a piece can have"
-        );
-        if self.n < self.v.len() {
-            self.v[self.n] = x;
-            self.n += 1;
-        }
-    }
-
-    fn as_slice(&self) -> &[f64] {
-        &self.v[..self.n]
     }
 }
 
