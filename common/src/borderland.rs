@@ -574,7 +574,9 @@ fn flood_fill(
 ) {
     let w = grid.width() as i64;
     let h = grid.height() as i64;
-    let mut stack: Vec<u32> = Vec::new();
+    // A component holds at most every raised cell.
+    let mut stack: Vec<u32> = Vec::with_capacity(diff.increased_count().min(1 << 16));
+    st.cells.reserve(diff.increased_count().min(1 << 16));
     for &s in seeds {
         if ws.area[s as usize] != st.id {
             ws.area[s as usize] = st.id;
@@ -1109,13 +1111,17 @@ fn area_extent(grid: &RiskGrid, cells: &[u32]) -> u32 {
 
 /// Inserts collinear points so that consecutive points are at most `step` apart.
 fn densify(points: &[Point], step: f64) -> (Vec<Point>, Vec<u32>) {
-    let mut out = Vec::with_capacity(points.len());
+    let parts = |w: &[Point]| (w[0].dist(w[1]) / step).ceil() as usize;
+    // Sized once: a post-optimized path of a few vertices becomes hundreds of points, and
+    // growing the two vectors step by step was a visible part of a repair's allocations.
+    let total = points.windows(2).map(|w| parts(w).max(1)).sum::<usize>() + 1;
+    let mut out = Vec::with_capacity(total);
     // The input segment each output segment lies on.
-    let mut origin = Vec::with_capacity(points.len());
+    let mut origin = Vec::with_capacity(total);
     for (k, w) in points.windows(2).enumerate() {
         out.push(w[0]);
         origin.push(k as u32);
-        let n = (w[0].dist(w[1]) / step).ceil() as usize;
+        let n = parts(w);
         for i in 1..n {
             out.push(w[0].lerp(w[1], i as f64 / n as f64));
             origin.push(k as u32);

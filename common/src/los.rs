@@ -173,7 +173,14 @@ pub fn may_touch_box(grid: &RiskGrid, p: Point, q: Point, bb: (u32, u32, u32, u3
 
 /// The cells a polyline touches, in order, without consecutive repeats.
 pub fn polyline_cells(grid: &RiskGrid, points: &[Point]) -> Vec<Cell> {
-    let mut out: Vec<Cell> = Vec::new();
+    // About the cells a walk meets (one per column and row line crossed), so that a long
+    // path's vector is not regrown a dozen times.
+    let cs = grid.cell_size_m();
+    let estimate: f64 = points
+        .windows(2)
+        .map(|w| ((w[1].x_m - w[0].x_m).abs() + (w[1].y_m - w[0].y_m).abs()) / cs + 2.0)
+        .sum();
+    let mut out: Vec<Cell> = Vec::with_capacity((estimate as usize).min(1 << 20) + 1);
     if points.len() == 1
         && let Some(c) = grid.cell_at(points[0])
     {
