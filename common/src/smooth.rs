@@ -133,7 +133,9 @@ pub struct SmoothTuning {
     /// Heading at the last waypoint; default: the direction of the last segment.
     pub goal_heading_rad: Option<f64>,
     /// Room, in metres, every leg must keep from no-fly cells and the map's edge, on both
-    /// sides ([`Trajectory::keeps_clearance`]). 0 (the default) only forbids touching them,
+    /// sides ([`Trajectory::keeps_room`]); the legs at the curve's first and last points owe
+    /// no more than those points have ([`end_clearance_m`]). 0 (the default) only forbids
+    /// touching them,
     /// like the paper; a vehicle that tracks the curve with some error needs more, see
     /// [`flight_clearance_m`]. Must be below `min_turn_radius_m`; the check is exact for
     /// cells wider than the clearance.
@@ -358,6 +360,84 @@ pub const FLIGHT_CLEARANCE_M: f64 = 1.0;
 /// post-optimized shortcuts can still be smoothed on fine maps.
 pub fn flight_clearance_m(grid: &RiskGrid) -> f64 {
     FLIGHT_CLEARANCE_M.min(0.25 * grid.cell_size_m())
+}
+
+/// The clearance owed by a leg that starts or ends at `p`, a curve's first or last point,
+/// when the curve must keep `clearance_m`: that clearance, unless `p` itself lies closer than
+/// twice it to a no-fly cell or the map's edge (a goal next to a building), where it is half
+/// of `p`'s room. A curve cannot keep from a wall more room than its end point has, and
+/// asking it to made every mission to such a goal fly its polyline; the middle legs still owe
+/// the whole clearance, and every leg still touches no no-fly cell.
+pub fn end_clearance_m(grid: &RiskGrid, p: Point, clearance_m: f64) -> f64 {
+    if clearance_m.is_nan() || clearance_m <= 0.0 {
+        return clearance_m;
+    }
+    let room = room_at(grid, p, 2.0 * clearance_m);
+    if room >= 2.0 * clearance_m {
+        clearance_m
+    } else {
+        0.5 * room
+    }
+}
+
+/// Distance from `p` to the nearest no-fly cell (its closed square) or the map's edge, when
+/// below `limit`; otherwise some value of at least `limit`.
+fn room_at(grid: &RiskGrid, p: Point, limit: f64) -> f64 {
+    let edge = p
+        .x_m
+        .min(p.y_m)
+        .min(grid.width_m() - p.x_m)
+        .min(grid.height_m() - p.y_m)
+        .max(0.0);
+    let Some(c) = grid.cell_at(p) else {
+        return 0.0;
+    };
+    let reach = (limit / grid.cell_size_m()).ceil().min(64.0) as i64 + 1;
+    let mut room = edge.min(limit);
+    for y in (c.y as i64 - reach).max(0)..=(c.y as i64 + reach).min(grid.height() as i64 - 1) {
+        for x in (c.x as i64 - reach).max(0)..=(c.x as i64 + reach).min(grid.width() as i64 - 1) {
+            let cell = Cell::new(x as u32, y as u32);
+            if grid.is_no_fly(cell) {
+                room = room.min(grid.dist_to_cell(cell, p));
+            }
+        }
+    }
+    room
+}
+
+/// The clearances owed by a curve's first and last legs ([`end_clearance_m`]).
+#[derive(Debug, Clone, Copy)]
+struct EndRoom {
+    start: f64,
+    goal: f64,
+}
+
+impl EndRoom {
+    fn new(grid: &RiskGrid, start: Option<Point>, goal: Option<Point>, clearance_m: f64) -> Self {
+        let at =
+            |p: Option<Point>| p.map_or(clearance_m, |p| end_clearance_m(grid, p, clearance_m));
+        Self {
+            start: at(start),
+            goal: at(goal),
+        }
+    }
+
+    /// The clearance owed by leg `i` of `n`.
+    fn for_leg(&self, clearance_m: f64, i: usize, n: usize) -> f64 {
+        self.owed(clearance_m, i == 0, i + 1 == n)
+    }
+
+    /// The clearance owed by a leg that is the curve's first, or last, or neither.
+    fn owed(&self, clearance_m: f64, first: bool, last: bool) -> f64 {
+        let mut c = clearance_m;
+        if first {
+            c = c.min(self.start);
+        }
+        if last {
+            c = c.min(self.goal);
+        }
+        c
+    }
 }
 
 impl Trajectory {
@@ -773,6 +853,41 @@ impl Trajectory {
         })
     }
 
+    /// [`Trajectory::keeps_clearance`] as the smoother asks it of a curve: the first and
+    /// last legs owe only [`end_clearance_m`] of the curve's first and last points.
+    pub fn keeps_room(&self, grid: &RiskGrid, clearance_m: f64) -> bool {
+        self.keeps_room_from_where(grid, 0.0, clearance_m, |_| true)
+    }
+
+    /// [`Trajectory::keeps_clearance_from_where`] with the ends' allowance of
+    /// [`Trajectory::keeps_room`]: the check of a held curve's room.
+    pub fn keeps_room_from_where(
+        &self,
+        grid: &RiskGrid,
+        s_m: f64,
+        clearance_m: f64,
+        mut check: impl FnMut(&Segment) -> bool,
+    ) -> bool {
+        let n = self.segments.len();
+        if n == 0 {
+            return true;
+        }
+        let ends = EndRoom::new(
+            grid,
+            Some(self.start_pose().point()),
+            Some(self.end_pose().point()),
+            clearance_m,
+        );
+        let field = grid.clearance_field();
+        let mut start = 0.0;
+        self.segments.iter().enumerate().all(|(i, seg)| {
+            let end = start + seg.length();
+            let ahead = end >= s_m;
+            start = end;
+            !ahead || !check(seg) || leg_is_clear(grid, field, seg, ends.for_leg(clearance_m, i, n))
+        })
+    }
+
     /// The exact risk integral along the curve on `grid`; `None` if it leaves the map.
     pub fn risk_integral(&self, grid: &RiskGrid) -> Option<f64> {
         self.segments.iter().map(|s| leg_cost(grid, s)).sum()
@@ -1016,9 +1131,18 @@ struct Smoother<'a> {
     cost: Vec<Vec<f64>>,
     back: Vec<Vec<usize>>,
     dirty: usize,
+    /// What the legs at the curve's first and last points owe (those of a stretch that ends
+    /// on a kept leg owe the whole clearance).
+    ends: EndRoom,
 }
 
 impl Smoother<'_> {
+    /// The clearance leg `j` must keep.
+    fn leg_clearance(&self, j: usize) -> f64 {
+        self.ends
+            .for_leg(self.tuning.clearance_m, j, self.legs.len())
+    }
+
     /// The edges of leg `j` at `radius`, unsolved but the first: solving it checks the inputs
     /// (radius, points) every pair shares, so that a bad input is an error here.
     fn build_edges(&self, j: usize, radius: f64) -> Result<Vec<Edge>, DubinsError> {
@@ -1065,7 +1189,7 @@ impl Smoother<'_> {
     }
 
     fn evaluate(&self, j: usize, path: &DubinsPath) -> State {
-        match shared_leg_check(self.memo, self.grid, path, self.tuning.clearance_m) {
+        match shared_leg_check(self.memo, self.grid, path, self.leg_clearance(j)) {
             Err(c) => State::Bad(Failure::Conflict(c)),
             Ok(cost) => {
                 let dev = shared_leg_deviation(self.memo, path, self.wps[j].p, self.wps[j + 1].p);
@@ -1406,7 +1530,16 @@ pub fn smooth_path_shared(
     memo: Option<&RepairMemo>,
 ) -> Result<Trajectory, SmoothError> {
     let memo = memo.filter(|m| m.is_for(grid));
-    smooth_legs_with(grid, points, opts, tuning, Deviation::Measure, memo).map(|(t, _)| t)
+    smooth_legs_with(
+        grid,
+        points,
+        opts,
+        tuning,
+        Deviation::Measure,
+        memo,
+        (true, true),
+    )
+    .map(|(t, _)| t)
 }
 
 /// [`smooth_path_with`], also returning for each leg the index of the input segment it
@@ -1418,7 +1551,15 @@ fn smooth_legs(
     opts: &SmoothOptions,
     tuning: &SmoothTuning,
 ) -> Result<(Trajectory, Vec<usize>), SmoothError> {
-    smooth_legs_with(grid, points, opts, tuning, Deviation::Measure, None)
+    smooth_legs_with(
+        grid,
+        points,
+        opts,
+        tuning,
+        Deviation::Measure,
+        None,
+        (true, true),
+    )
 }
 
 /// Whether [`smooth_legs_with`] measures the curve's deviation from its polyline.
@@ -1436,6 +1577,7 @@ fn smooth_legs_with(
     tuning: &SmoothTuning,
     deviation: Deviation,
     memo: Option<&RepairMemo>,
+    at_ends: (bool, bool),
 ) -> Result<(Trajectory, Vec<usize>), SmoothError> {
     opts.validate()?;
     tuning.validate(opts)?;
@@ -1531,6 +1673,12 @@ fn smooth_legs_with(
         cost: Vec::new(),
         back: Vec::new(),
         dirty: 0,
+        ends: EndRoom::new(
+            grid,
+            at_ends.0.then_some(kept[0].0),
+            at_ends.1.then_some(kept[n - 1].0),
+            tuning.clearance_m,
+        ),
     };
     for j in 0..n - 1 {
         // The input segment of kept leg j ends at input point kept[j+1].1.
@@ -1793,6 +1941,7 @@ fn splice(
         &stretch_tuning,
         Deviation::Skip,
         memo,
+        (!keep_pre, !keep_suf),
     )
     .ok()?;
     if mid.segments.is_empty() {
@@ -1824,8 +1973,22 @@ fn splice(
     let cap = tuning.deviation_cap_m(opts);
     let mut cost = mid.cost;
     let mut over_cap_legs = mid.over_cap_legs;
-    for (leg, _) in kept_pre.iter().chain(&kept_suf) {
-        cost += shared_leg_check(memo, grid, leg, tuning.clearance_m).ok()?;
+    // The kept legs at the curve's ends owe what its end points allow, as in the smoother.
+    let ends = EndRoom::new(
+        grid,
+        Some(points[0]),
+        Some(points[n - 1]),
+        tuning.clearance_m,
+    );
+    let (n_pre, n_suf) = (kept_pre.len(), kept_suf.len());
+    for (i, (leg, _)) in kept_pre.iter().chain(&kept_suf).enumerate() {
+        // The prefix starts with the UAV's leg (from `points[0]`); the suffix ends at the goal.
+        let c = ends.owed(
+            tuning.clearance_m,
+            i == 0 && n_pre > 0,
+            i + 1 == n_pre + n_suf && n_suf > 0,
+        );
+        cost += shared_leg_check(memo, grid, leg, c).ok()?;
         let end = leg.endpoint().point();
         if shared_leg_deviation(memo, leg, leg.start.point(), end) > cap {
             over_cap_legs += 1;
@@ -2406,6 +2569,86 @@ mod tests {
                     (fast - every).abs() <= 1e-9,
                     "{fast} vs {every} (step {step})"
                 );
+            }
+        }
+    }
+
+    /// A wall of no-fly cells with its top edge at y = 20 m (row 6 of a 20 x 10 map of 5 m
+    /// cells, columns 2-17), flyable elsewhere.
+    fn walled_grid() -> RiskGrid {
+        let mut g = RiskGrid::uniform(20, 10, 5.0, 0.5).unwrap();
+        for x in 2..18 {
+            g.set(Cell::new(x, 6), 1.0).unwrap();
+        }
+        g
+    }
+
+    /// A goal 2 cm above the wall, reached after a sharp turn: with the flight clearance of
+    /// 1 m owed by every leg no curve ends there (the point itself has 2 cm of room), and the
+    /// mission flew its polyline. The last leg now owes half the goal's room; the others still
+    /// owe the whole clearance, and the curve touches no no-fly cell.
+    #[test]
+    fn a_goal_beside_a_no_fly_cell_gets_a_curve() {
+        let g = walled_grid();
+        let goal = Point::new(40.0, 20.02);
+        let points = [Point::new(2.5, 27.5), Point::new(42.5, 27.5), goal];
+        let tuning = SmoothTuning {
+            clearance_m: 1.0,
+            ..SmoothTuning::default()
+        };
+        let owed = end_clearance_m(&g, goal, 1.0);
+        assert!((owed - 0.01).abs() < 1e-9, "{owed}");
+        let t = smooth_path_with(&g, &points, &SmoothOptions::new(10.0, 2.5), &tuning)
+            .expect("a curve to the goal beside the wall");
+        assert!(t.is_clear(&g));
+        assert!(t.keeps_room(&g, 1.0));
+        // The clearance is given up on the last leg only, and only there.
+        assert!(!t.keeps_clearance(&g, 1.0));
+        let field = g.clearance_field();
+        let n = t.segments.len();
+        for (i, leg) in t.segments.iter().enumerate() {
+            assert_eq!(
+                leg_is_clear(&g, field, leg, 1.0),
+                i + 1 < n,
+                "leg {i} of {n}"
+            );
+        }
+        assert!(leg_is_clear(&g, field, &t.segments[n - 1], owed));
+        // The same goal raised by 2 m has its room, and every leg owes the whole clearance.
+        let high = Point::new(40.0, 22.02);
+        assert_eq!(end_clearance_m(&g, high, 1.0), 1.0);
+        let t = smooth_path_with(
+            &g,
+            &[points[0], points[1], high],
+            &SmoothOptions::new(10.0, 2.5),
+            &tuning,
+        )
+        .unwrap();
+        assert!(t.keeps_clearance(&g, 1.0));
+    }
+
+    /// `end_clearance_m` against the distance to every no-fly cell and the map's edge.
+    #[test]
+    fn end_clearance_is_half_the_room_of_a_cramped_end() {
+        let mut rng = SplitMix64::new(41);
+        for _ in 0..200 {
+            let mut g = RiskGrid::uniform(12, 12, 5.0, 0.5).unwrap();
+            for _ in 0..rng.below(20) {
+                g.set(Cell::new(rng.below(12) as u32, rng.below(12) as u32), 1.0)
+                    .unwrap();
+            }
+            for _ in 0..20 {
+                let p = Point::new(rng.range_f64(0.0, 60.0), rng.range_f64(0.0, 60.0));
+                let c = rng.range_f64(0.1, 3.0);
+                let mut room = p.x_m.min(p.y_m).min(60.0 - p.x_m).min(60.0 - p.y_m);
+                for cell in (0..12).flat_map(|y| (0..12).map(move |x| Cell::new(x, y))) {
+                    if g.is_no_fly(cell) {
+                        room = room.min(g.dist_to_cell(cell, p));
+                    }
+                }
+                let want = if room >= 2.0 * c { c } else { 0.5 * room };
+                let got = end_clearance_m(&g, p, c);
+                assert!((got - want).abs() < 1e-12, "{p:?} c {c}: {got} vs {want}");
             }
         }
     }

@@ -659,10 +659,7 @@ fn a_change_too_close_to_the_curve_is_smoothed_again() {
         .trajectory
         .as_ref()
         .expect("the same polyline is smoothed again");
-    assert!(
-        t.keeps_clearance(&m.grid, c),
-        "the new curve keeps its room"
-    );
+    assert!(t.keeps_room(&m.grid, c), "the new curve keeps its room");
 }
 
 /// [`Fleet::on_map_change`] with `diff` (or [`Fleet::on_new_map`] without), clock at 0 s,

@@ -517,12 +517,13 @@ pub fn remaining_points(path: &PlannedPath, pred: &Predicted) -> Vec<Point> {
 }
 
 /// Whether a held curve may still be flown from `from_s_m` on: it keeps half the clearance
-/// it was published with ([`flight_clearance_m`]) from every no-fly cell of `grid`. Room for
+/// it was published with ([`flight_clearance_m`]; at its ends, half of what they allow,
+/// [`common::smooth::end_clearance_m`]) from every no-fly cell of `grid`. Room for
 /// the tracking error, without repairing every curve a change comes near. The one rule for
 /// "this held curve needs smoothing again", used by [`touches_diff`] and by the fleet when a
 /// repair leaves the polyline as it was.
 pub fn held_curve_keeps_room(grid: &RiskGrid, t: &Trajectory, from_s_m: f64) -> bool {
-    t.keeps_clearance_from(grid, from_s_m, 0.5 * flight_clearance_m(grid))
+    t.keeps_room_from_where(grid, from_s_m, 0.5 * flight_clearance_m(grid), |_| true)
 }
 
 /// True when the remaining path (its polyline and, when present, its Dubins curve sampled at
@@ -577,7 +578,7 @@ pub fn touches_diff(
         // published, or at an earlier change), and only a raised cell can be a new no-fly
         // cell.
         let room = 0.5 * flight_clearance_m(grid);
-        if !t.keeps_clearance_from_where(grid, from_s_m, room, |leg| {
+        if !t.keeps_room_from_where(grid, from_s_m, room, |leg| {
             common::smooth::leg_may_reach_box(grid, leg, room, bb)
         }) {
             return true;
@@ -825,10 +826,7 @@ mod tests {
         let (m, p) = curve_over_the_wall();
         let t = p.trajectory.as_ref().expect("a smoothed path");
         let c = flight_clearance_m(&m.grid);
-        assert!(
-            t.keeps_clearance(&m.grid, c),
-            "published without its clearance"
-        );
+        assert!(t.keeps_room(&m.grid, c), "published without its clearance");
         let pts: Vec<Point> = t.sample(0.01).iter().map(|q| q.point()).collect();
         let cs = m.grid.cell_size_m();
         let dist = |cell: Cell| {
