@@ -709,10 +709,14 @@ fn find_paper_candidate(
     let id = st.id;
     let in_area_full = |ws: &BorderlandWorkspace, i: usize| ws.area[i] == id;
     // The old stretch's own cells (touched by its segments).
-    let mut stretch_cells: Vec<u32> = Vec::new();
+    let mut stretch_cells: Vec<u32> = Vec::with_capacity(4 * old_pts.len());
     for s in old_pts.windows(2) {
         los::for_each_touched_cell(grid, s[0], s[1], |c| {
-            stretch_cells.push(idx(c) as u32);
+            // Consecutive segments share their end cells: repeats are dropped before the sort.
+            let i = idx(c) as u32;
+            if stretch_cells.last() != Some(&i) {
+                stretch_cells.push(i);
+            }
             true
         });
     }
