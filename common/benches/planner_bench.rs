@@ -787,14 +787,14 @@ fn main() {
                 let (r0, r1) = (r0.and_then(publish), r1.and_then(publish));
                 if let Some(t) = &r0 {
                     curves_paper += 1;
-                    if !t.keeps_clearance(g, c) {
+                    if !t.keeps_room(g, c) {
                         closer += 1;
                     }
                 }
                 if let Some(t) = &r1 {
                     curves_ours += 1;
                     assert!(
-                        t.keeps_clearance(g, c),
+                        t.keeps_room(g, c),
                         "{name}: a curve without its clearance"
                     );
                 }
