@@ -793,10 +793,7 @@ fn main() {
                 }
                 if let Some(t) = &r1 {
                     curves_ours += 1;
-                    assert!(
-                        t.keeps_room(g, c),
-                        "{name}: a curve without its clearance"
-                    );
+                    assert!(t.keeps_room(g, c), "{name}: a curve without its clearance");
                 }
                 if let (Some(a), Some(b)) = (&r0, &r1)
                     && a.cost > 0.0

@@ -574,9 +574,11 @@ fn flood_fill(
 ) {
     let w = grid.width() as i64;
     let h = grid.height() as i64;
-    // A component holds at most every raised cell.
-    let mut stack: Vec<u32> = Vec::with_capacity(diff.increased_count().min(1 << 16));
-    st.cells.reserve(diff.increased_count().min(1 << 16));
+    // A component holds at most every raised cell; a large change's component grows past
+    // the hint as before.
+    let hint = diff.increased_count().min(1 << 12);
+    let mut stack: Vec<u32> = Vec::with_capacity(hint);
+    st.cells.reserve(hint);
     for &s in seeds {
         if ws.area[s as usize] != st.id {
             ws.area[s as usize] = st.id;

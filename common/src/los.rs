@@ -178,7 +178,11 @@ pub fn polyline_cells(grid: &RiskGrid, points: &[Point]) -> Vec<Cell> {
     let cs = grid.cell_size_m();
     let estimate: f64 = points
         .windows(2)
-        .map(|w| ((w[1].x_m - w[0].x_m).abs() + (w[1].y_m - w[0].y_m).abs()) / cs + 2.0)
+        .map(|w| {
+            let lines = ((w[1].x_m - w[0].x_m).abs() + (w[1].y_m - w[0].y_m).abs()) / cs;
+            // A walk stays on the map: no more lines than the map has.
+            lines.min((grid.width() + grid.height()) as f64) + 2.0
+        })
         .sum();
     let mut out: Vec<Cell> = Vec::with_capacity((estimate as usize).min(1 << 20) + 1);
     if points.len() == 1

@@ -133,10 +133,10 @@ pub struct SmoothTuning {
     /// Heading at the last waypoint; default: the direction of the last segment.
     pub goal_heading_rad: Option<f64>,
     /// Room, in metres, every leg must keep from no-fly cells and the map's edge, on both
-    /// sides ([`Trajectory::keeps_room`]); the legs at the curve's first and last points owe
-    /// no more than those points have ([`end_clearance_m`]). 0 (the default) only forbids
-    /// touching them,
-    /// like the paper; a vehicle that tracks the curve with some error needs more, see
+    /// sides ([`Trajectory::keeps_room`]); a short leg at the curve's first or last point
+    /// owes half of that point's room when it is below twice the clearance
+    /// ([`end_clearance_m`]). 0 (the default) only forbids touching them, like the paper; a
+    /// vehicle that tracks the curve with some error needs more, see
     /// [`flight_clearance_m`]. Must be below `min_turn_radius_m`; the check is exact for
     /// cells wider than the clearance.
     pub clearance_m: f64,
@@ -362,12 +362,13 @@ pub fn flight_clearance_m(grid: &RiskGrid) -> f64 {
     FLIGHT_CLEARANCE_M.min(0.25 * grid.cell_size_m())
 }
 
-/// The clearance owed by a leg that starts or ends at `p`, a curve's first or last point,
-/// when the curve must keep `clearance_m`: that clearance, unless `p` itself lies closer than
-/// twice it to a no-fly cell or the map's edge (a goal next to a building), where it is half
-/// of `p`'s room. A curve cannot keep from a wall more room than its end point has, and
-/// asking it to made every mission to such a goal fly its polyline; the middle legs still owe
-/// the whole clearance, and every leg still touches no no-fly cell.
+/// The clearance owed by a short leg ([`end_leg_is_short`]) that starts or ends at `p`, a
+/// curve's first or last point, when the curve must keep `clearance_m`: that clearance,
+/// unless `p` itself lies closer than twice it to a no-fly cell or the map's edge (a goal
+/// next to a building), where it is half of `p`'s room. A curve cannot keep from a wall more
+/// room than its end point has, and asking it to made every mission to such a goal fly its
+/// polyline; every other leg still owes the whole clearance, and every leg still touches no
+/// no-fly cell.
 pub fn end_clearance_m(grid: &RiskGrid, p: Point, clearance_m: f64) -> f64 {
     if clearance_m.is_nan() || clearance_m <= 0.0 {
         return clearance_m;
@@ -393,7 +394,8 @@ fn room_at(grid: &RiskGrid, p: Point, limit: f64) -> f64 {
         return 0.0;
     };
     let reach = (limit / grid.cell_size_m()).ceil().min(64.0) as i64 + 1;
-    let mut room = edge.min(limit);
+    // A cell beyond the block scanned lies more than `reach` cells away.
+    let mut room = edge.min(limit).min(reach as f64 * grid.cell_size_m());
     for y in (c.y as i64 - reach).max(0)..=(c.y as i64 + reach).min(grid.height() as i64 - 1) {
         for x in (c.x as i64 - reach).max(0)..=(c.x as i64 + reach).min(grid.width() as i64 - 1) {
             let cell = Cell::new(x as u32, y as u32);
@@ -406,6 +408,11 @@ fn room_at(grid: &RiskGrid, p: Point, limit: f64) -> f64 {
 }
 
 /// The clearances owed by a curve's first and last legs ([`end_clearance_m`]).
+///
+/// The allowance holds only for a short end leg: one whose chord is at most a cell or two
+/// turn radii ([`end_leg_is_short`]). A longer end leg owes the whole clearance, so the room
+/// is given up only near the end point, not along a long leg that arrives there; the
+/// smoother's repair splits a long end leg that fails until its last part is short.
 #[derive(Debug, Clone, Copy)]
 struct EndRoom {
     start: f64,
@@ -422,13 +429,32 @@ impl EndRoom {
         }
     }
 
-    /// The clearance owed by leg `i` of `n`.
-    fn for_leg(&self, clearance_m: f64, i: usize, n: usize) -> f64 {
-        self.owed(clearance_m, i == 0, i + 1 == n)
+    /// The clearance owed by `leg`, leg `i` of `n`.
+    fn for_leg(
+        &self,
+        grid: &RiskGrid,
+        clearance_m: f64,
+        leg: &DubinsPath,
+        i: usize,
+        n: usize,
+    ) -> f64 {
+        self.owed(grid, clearance_m, leg, i == 0, i + 1 == n)
     }
 
-    /// The clearance owed by a leg that is the curve's first, or last, or neither.
-    fn owed(&self, clearance_m: f64, first: bool, last: bool) -> f64 {
+    /// The clearance owed by `leg` when it is the curve's first, or last, or neither.
+    fn owed(
+        &self,
+        grid: &RiskGrid,
+        clearance_m: f64,
+        leg: &DubinsPath,
+        first: bool,
+        last: bool,
+    ) -> f64 {
+        if !(first && self.start < clearance_m || last && self.goal < clearance_m)
+            || !end_leg_is_short(grid, leg)
+        {
+            return clearance_m;
+        }
         let mut c = clearance_m;
         if first {
             c = c.min(self.start);
@@ -438,6 +464,14 @@ impl EndRoom {
         }
         c
     }
+}
+
+/// Whether an end leg may take [`end_clearance_m`]'s allowance: its chord is at most one
+/// cell or two of its turn radii. Such a leg stays near its end point; a leg the smoother
+/// cannot split further (a chord under two minimum radii) is always short.
+pub fn end_leg_is_short(grid: &RiskGrid, leg: &DubinsPath) -> bool {
+    let chord = leg.start.point().dist(leg.endpoint().point());
+    chord <= grid.cell_size_m().max(2.0 * leg.radius_m)
 }
 
 impl Trajectory {
@@ -872,10 +906,11 @@ impl Trajectory {
         if n == 0 {
             return true;
         }
+        // The input points the smoother measured the room of, bit for bit.
         let ends = EndRoom::new(
             grid,
-            Some(self.start_pose().point()),
-            Some(self.end_pose().point()),
+            self.waypoints.first().map(|w| w.point()),
+            self.waypoints.last().map(|w| w.point()),
             clearance_m,
         );
         let field = grid.clearance_field();
@@ -884,7 +919,9 @@ impl Trajectory {
             let end = start + seg.length();
             let ahead = end >= s_m;
             start = end;
-            !ahead || !check(seg) || leg_is_clear(grid, field, seg, ends.for_leg(clearance_m, i, n))
+            !ahead
+                || !check(seg)
+                || leg_is_clear(grid, field, seg, ends.for_leg(grid, clearance_m, seg, i, n))
         })
     }
 
@@ -1137,10 +1174,10 @@ struct Smoother<'a> {
 }
 
 impl Smoother<'_> {
-    /// The clearance leg `j` must keep.
-    fn leg_clearance(&self, j: usize) -> f64 {
+    /// The clearance leg `j` must keep when it is `path`.
+    fn leg_clearance(&self, j: usize, path: &DubinsPath) -> f64 {
         self.ends
-            .for_leg(self.tuning.clearance_m, j, self.legs.len())
+            .for_leg(self.grid, self.tuning.clearance_m, path, j, self.legs.len())
     }
 
     /// The edges of leg `j` at `radius`, unsolved but the first: solving it checks the inputs
@@ -1189,7 +1226,7 @@ impl Smoother<'_> {
     }
 
     fn evaluate(&self, j: usize, path: &DubinsPath) -> State {
-        match shared_leg_check(self.memo, self.grid, path, self.leg_clearance(j)) {
+        match shared_leg_check(self.memo, self.grid, path, self.leg_clearance(j, path)) {
             Err(c) => State::Bad(Failure::Conflict(c)),
             Ok(cost) => {
                 let dev = shared_leg_deviation(self.memo, path, self.wps[j].p, self.wps[j + 1].p);
@@ -1984,7 +2021,9 @@ fn splice(
     for (i, (leg, _)) in kept_pre.iter().chain(&kept_suf).enumerate() {
         // The prefix starts with the UAV's leg (from `points[0]`); the suffix ends at the goal.
         let c = ends.owed(
+            grid,
             tuning.clearance_m,
+            leg,
             i == 0 && n_pre > 0,
             i + 1 == n_pre + n_suf && n_suf > 0,
         );
@@ -2625,6 +2664,44 @@ mod tests {
         )
         .unwrap();
         assert!(t.keeps_clearance(&g, 1.0));
+    }
+
+    /// A goal beside a wall reached by a long segment at 45 degrees: only its last metre or
+    /// two comes within the clearance of the wall. The allowance holds only for a short last
+    /// leg, so the curve is not let off along the whole segment: the repair splits the long
+    /// leg until its last part is short, and every other leg keeps the whole clearance.
+    #[test]
+    fn a_long_leg_to_a_cramped_goal_keeps_the_clearance_away_from_it() {
+        let g = walled_grid();
+        let goal = Point::new(85.0, 20.02);
+        let points = [Point::new(30.0, 45.0), Point::new(60.0, 45.0), goal];
+        let tuning = SmoothTuning {
+            clearance_m: 1.0,
+            ..SmoothTuning::default()
+        };
+        // The long segment as one leg owes the whole clearance, and cannot keep it.
+        let long = DubinsPath::shortest(
+            Pose::at(points[1], direction(points[1], goal)),
+            Pose::at(goal, direction(points[1], goal)),
+            10.0,
+        )
+        .unwrap();
+        assert!(!end_leg_is_short(&g, &long));
+        let ends = EndRoom::new(&g, Some(points[1]), Some(goal), 1.0);
+        assert_eq!(ends.for_leg(&g, 1.0, &long, 0, 1), 1.0);
+        assert!(leg_check(&g, &long, 1.0).is_err());
+        let t = smooth_path_with(&g, &points, &SmoothOptions::new(10.0, 2.5), &tuning)
+            .expect("a curve to the goal beside the wall");
+        assert!(t.is_clear(&g) && t.keeps_room(&g, 1.0));
+        assert!(t.inserted_waypoints >= 1, "{t:?}");
+        let field = g.clearance_field();
+        let n = t.segments.len();
+        assert!(end_leg_is_short(&g, &t.segments[n - 1]));
+        // Within two turn radii of the goal.
+        assert!(t.segments[n - 1].start.point().dist(goal) <= 20.0);
+        for (i, leg) in t.segments.iter().enumerate().take(n - 1) {
+            assert!(leg_is_clear(&g, field, leg, 1.0), "leg {i} of {n}");
+        }
     }
 
     /// `end_clearance_m` against the distance to every no-fly cell and the map's edge.

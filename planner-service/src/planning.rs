@@ -517,8 +517,11 @@ pub fn remaining_points(path: &PlannedPath, pred: &Predicted) -> Vec<Point> {
 }
 
 /// Whether a held curve may still be flown from `from_s_m` on: it keeps half the clearance
-/// it was published with ([`flight_clearance_m`]; at its ends, half of what they allow,
-/// [`common::smooth::end_clearance_m`]) from every no-fly cell of `grid`. Room for
+/// it was published with ([`flight_clearance_m`]) from every no-fly cell of `grid`. A short
+/// leg at an end point with less room than twice the clearance is asked for
+/// [`common::smooth::end_clearance_m`] of half the clearance: between half and all of what
+/// it was published with, all of it (half the end's room) when the end has less room than
+/// the clearance. Room for
 /// the tracking error, without repairing every curve a change comes near. The one rule for
 /// "this held curve needs smoothing again", used by [`touches_diff`] and by the fleet when a
 /// repair leaves the polyline as it was.
