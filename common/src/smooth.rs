@@ -887,8 +887,9 @@ impl Trajectory {
         })
     }
 
-    /// [`Trajectory::keeps_clearance`] as the smoother asks it of a curve: the first and
-    /// last legs owe only [`end_clearance_m`] of the curve's first and last points.
+    /// [`Trajectory::keeps_clearance`] as the smoother asks it of a curve: a short first or
+    /// last leg ([`end_leg_is_short`]) owes only [`end_clearance_m`] of the curve's first or
+    /// last point.
     pub fn keeps_room(&self, grid: &RiskGrid, clearance_m: f64) -> bool {
         self.keeps_room_from_where(grid, 0.0, clearance_m, |_| true)
     }
