@@ -875,15 +875,27 @@ impl Trajectory {
         grid: &RiskGrid,
         s_m: f64,
         clearance_m: f64,
+        check: impl FnMut(&Segment) -> bool,
+    ) -> bool {
+        self.legs_ahead_keep(grid, s_m, check, |_, _| clearance_m)
+    }
+
+    /// Whether every leg ahead of `s_m` for which `check` is true keeps the clearance
+    /// `owed(i, leg)` ([`leg_is_clear`]); a leg is ahead when it ends at `s_m` or later.
+    fn legs_ahead_keep(
+        &self,
+        grid: &RiskGrid,
+        s_m: f64,
         mut check: impl FnMut(&Segment) -> bool,
+        mut owed: impl FnMut(usize, &Segment) -> f64,
     ) -> bool {
         let field = grid.clearance_field();
         let mut start = 0.0;
-        self.segments.iter().all(|seg| {
+        self.segments.iter().enumerate().all(|(i, seg)| {
             let end = start + seg.length();
             let ahead = end >= s_m;
             start = end;
-            !ahead || !check(seg) || leg_is_clear(grid, field, seg, clearance_m)
+            !ahead || !check(seg) || leg_is_clear(grid, field, seg, owed(i, seg))
         })
     }
 
@@ -901,28 +913,25 @@ impl Trajectory {
         grid: &RiskGrid,
         s_m: f64,
         clearance_m: f64,
-        mut check: impl FnMut(&Segment) -> bool,
+        check: impl FnMut(&Segment) -> bool,
     ) -> bool {
         let n = self.segments.len();
-        if n == 0 {
-            return true;
-        }
-        // The input points the smoother measured the room of, bit for bit.
-        let ends = EndRoom::new(
-            grid,
-            self.waypoints.first().map(|w| w.point()),
-            self.waypoints.last().map(|w| w.point()),
-            clearance_m,
-        );
-        let field = grid.clearance_field();
-        let mut start = 0.0;
-        self.segments.iter().enumerate().all(|(i, seg)| {
-            let end = start + seg.length();
-            let ahead = end >= s_m;
-            start = end;
-            !ahead
-                || !check(seg)
-                || leg_is_clear(grid, field, seg, ends.for_leg(grid, clearance_m, seg, i, n))
+        // The ends' room is measured only when an end leg is checked (a change far from them
+        // checks none), at the input points the smoother measured it at, bit for bit.
+        let mut ends: Option<EndRoom> = None;
+        self.legs_ahead_keep(grid, s_m, check, |i, seg| {
+            if i != 0 && i + 1 != n {
+                return clearance_m;
+            }
+            let ends = ends.get_or_insert_with(|| {
+                EndRoom::new(
+                    grid,
+                    self.waypoints.first().map(|w| w.point()),
+                    self.waypoints.last().map(|w| w.point()),
+                    clearance_m,
+                )
+            });
+            ends.for_leg(grid, clearance_m, seg, i, n)
         })
     }
 
@@ -2613,6 +2622,14 @@ mod tests {
         }
     }
 
+    /// The default tuning with a clearance of 1 m, the flight clearance on 5 m cells.
+    fn one_metre() -> SmoothTuning {
+        SmoothTuning {
+            clearance_m: 1.0,
+            ..SmoothTuning::default()
+        }
+    }
+
     /// A wall of no-fly cells with its top edge at y = 20 m (row 6 of a 20 x 10 map of 5 m
     /// cells, columns 2-17), flyable elsewhere.
     fn walled_grid() -> RiskGrid {
@@ -2632,10 +2649,7 @@ mod tests {
         let g = walled_grid();
         let goal = Point::new(40.0, 20.02);
         let points = [Point::new(2.5, 27.5), Point::new(42.5, 27.5), goal];
-        let tuning = SmoothTuning {
-            clearance_m: 1.0,
-            ..SmoothTuning::default()
-        };
+        let tuning = one_metre();
         let owed = end_clearance_m(&g, goal, 1.0);
         assert!((owed - 0.01).abs() < 1e-9, "{owed}");
         let t = smooth_path_with(&g, &points, &SmoothOptions::new(10.0, 2.5), &tuning)
@@ -2676,10 +2690,7 @@ mod tests {
         let g = walled_grid();
         let goal = Point::new(85.0, 20.02);
         let points = [Point::new(30.0, 45.0), Point::new(60.0, 45.0), goal];
-        let tuning = SmoothTuning {
-            clearance_m: 1.0,
-            ..SmoothTuning::default()
-        };
+        let tuning = one_metre();
         // The long segment as one leg owes the whole clearance, and cannot keep it.
         let long = DubinsPath::shortest(
             Pose::at(points[1], direction(points[1], goal)),
@@ -2703,6 +2714,84 @@ mod tests {
         for (i, leg) in t.segments.iter().enumerate().take(n - 1) {
             assert!(leg_is_clear(&g, field, leg, 1.0), "leg {i} of {n}");
         }
+    }
+
+    /// Random blocks of no-fly cells and polylines whose goal lies 0-0.9 m from one of them:
+    /// every curve the smoother returns touches no no-fly cell, is clear as flown, keeps the
+    /// whole clearance on every leg but a short end leg, and that leg keeps its end's
+    /// allowance.
+    #[test]
+    fn curves_to_cramped_goals_stay_clear() {
+        let mut rng = SplitMix64::new(59);
+        let (mut cramped, mut tried) = (0, 0);
+        while tried < 400 {
+            let mut g = RiskGrid::uniform(30, 30, 5.0, 0.5).unwrap();
+            for _ in 0..4 {
+                let (x, y) = (rng.below(26) as u32 + 2, rng.below(26) as u32 + 2);
+                for dx in 0..rng.below(3) as u32 + 1 {
+                    for dy in 0..rng.below(3) as u32 + 1 {
+                        g.set(Cell::new((x + dx).min(29), (y + dy).min(29)), 1.0)
+                            .unwrap();
+                    }
+                }
+            }
+            // The goal just north of a no-fly cell whose northern neighbour is flyable.
+            let c = Cell::new(rng.below(30) as u32, rng.below(29) as u32 + 1);
+            let north = Cell::new(c.x, c.y - 1);
+            if !g.is_no_fly(c) || g.is_no_fly(north) {
+                continue;
+            }
+            let top = g.cell_center(c).y_m + 2.5;
+            let goal = Point::new(
+                g.cell_center(c).x_m + rng.range_f64(-2.4, 2.4),
+                top + rng.range_f64(0.005, 0.9),
+            );
+            let start = Point::new(rng.range_f64(3.0, 147.0), rng.range_f64(3.0, 147.0));
+            let mid = Point::new(rng.range_f64(3.0, 147.0), rng.range_f64(3.0, 147.0));
+            let points = [start, mid, goal];
+            if !points
+                .windows(2)
+                .all(|w| crate::los::segment_is_clear(&g, w[0], w[1]))
+            {
+                continue;
+            }
+            tried += 1;
+            let Ok(t) = smooth_path_with(&g, &points, &SmoothOptions::new(10.0, 2.5), &one_metre())
+            else {
+                continue;
+            };
+            assert!(t.is_clear(&g), "case {tried}: {t:?}");
+            assert!(
+                t.is_clear_as_flown(&g, FLIGHT_SAMPLE_STEP_M),
+                "case {tried}"
+            );
+            assert!(t.keeps_room(&g, 1.0), "case {tried}");
+            let field = g.clearance_field();
+            let n = t.segments.len();
+            let (at_start, at_goal) = (
+                end_clearance_m(&g, start, 1.0),
+                end_clearance_m(&g, goal, 1.0),
+            );
+            for (i, leg) in t.segments.iter().enumerate() {
+                let short = end_leg_is_short(&g, leg);
+                let mut want: f64 = 1.0;
+                if i == 0 && short {
+                    want = want.min(at_start);
+                }
+                if i + 1 == n && short {
+                    want = want.min(at_goal);
+                }
+                assert!(
+                    leg_is_clear(&g, field, leg, want),
+                    "case {tried}, leg {i} of {n}"
+                );
+                if !leg_is_clear(&g, field, leg, 1.0) {
+                    cramped += 1;
+                }
+            }
+        }
+        // Curves that needed the allowance, and so could fail this test.
+        assert!(cramped > 100, "{cramped} of {tried}");
     }
 
     /// `end_clearance_m` against the distance to every no-fly cell and the map's edge.

@@ -264,6 +264,11 @@ fn push_angles(mut out: impl FnMut(f64), base: f64, lo: f64, hi: f64) {
     }
 }
 
+/// Whether some angle `base + k*2pi` lies in `[lo, hi]` (the angles [`push_angles`] pushes).
+fn holds_angle(base: f64, lo: f64, hi: f64) -> bool {
+    ceil_to_i64((lo - base) / TAU) <= floor_to_i64((hi - base) / TAU)
+}
+
 /// What a walk along a curve met.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub(crate) enum Touch {
@@ -341,59 +346,21 @@ fn walk_arc(
     // A column line x = k cs meets the circle at angles +-acos(v), v = (x - cx) / r, where
     // the sine is +-sqrt(1 - v^2); a row line y = k cs at asin(v) and pi - asin(v), where the
     // cosine is +-sqrt(1 - v^2).
+    let mut cut_at =
+        |base: f64, p: Point| push_angles(|phi| cuts.push(Cut { phi, p }), base, lo, hi);
     for k in ceil_to_i64(x0 / cs)..=floor_to_i64(x1 / cs) {
         let x = k as f64 * cs;
         let v = ((x - c.x_m) / r).clamp(-1.0, 1.0);
         let (b, h) = (v.acos(), r * (1.0 - v * v).sqrt());
-        push_angles(
-            |phi| {
-                cuts.push(Cut {
-                    phi,
-                    p: Point::new(x, c.y_m + h),
-                })
-            },
-            b,
-            lo,
-            hi,
-        );
-        push_angles(
-            |phi| {
-                cuts.push(Cut {
-                    phi,
-                    p: Point::new(x, c.y_m - h),
-                })
-            },
-            -b,
-            lo,
-            hi,
-        );
+        cut_at(b, Point::new(x, c.y_m + h));
+        cut_at(-b, Point::new(x, c.y_m - h));
     }
     for k in ceil_to_i64(y0 / cs)..=floor_to_i64(y1 / cs) {
         let y = k as f64 * cs;
         let v = ((y - c.y_m) / r).clamp(-1.0, 1.0);
         let (b, h) = (v.asin(), r * (1.0 - v * v).sqrt());
-        push_angles(
-            |phi| {
-                cuts.push(Cut {
-                    phi,
-                    p: Point::new(c.x_m + h, y),
-                })
-            },
-            b,
-            lo,
-            hi,
-        );
-        push_angles(
-            |phi| {
-                cuts.push(Cut {
-                    phi,
-                    p: Point::new(c.x_m - h, y),
-                })
-            },
-            std::f64::consts::PI - b,
-            lo,
-            hi,
-        );
+        cut_at(b, Point::new(c.x_m + h, y));
+        cut_at(std::f64::consts::PI - b, Point::new(c.x_m - h, y));
     }
     cuts.retain(|cut| (lo..=hi).contains(&cut.phi));
     cuts.as_mut_slice().sort_by(|x, y| x.phi.total_cmp(&y.phi));
@@ -544,9 +511,7 @@ pub(crate) fn max_dist_to_segment(piece: &Piece, a: Point, b: Point) -> f64 {
                 let n = (vx * vx + vy * vy).sqrt();
                 let base = vy.atan2(vx);
                 for (sign, phi) in [(1.0, base), (-1.0, base + std::f64::consts::PI)] {
-                    let mut held = false;
-                    push_angles(|_| held = true, phi, lo, hi);
-                    if held {
+                    if holds_angle(phi, lo, hi) {
                         let p = if n > 0.0 {
                             let k = sign * r / n;
                             Point::new(c.x_m + k * vx, c.y_m + k * vy)
