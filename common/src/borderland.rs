@@ -317,8 +317,14 @@ pub fn repair(
             .cell_at(v_out)
             .ok_or(RepairError::PathOutside { index: st.last + 1 })?;
         let old_pts = &pts[st.first..=st.last + 1];
-        let old_seg_cost = polyline_metrics(grid, old_pts).map_or(f64::INFINITY, |m| m.0);
+        // Its cost only matters while it can still be flown: a stretch through a no-fly cell
+        // is replaced whatever the new one costs, and is not walked a second time for a cost.
         let old_clear = path_is_clear(grid, old_pts);
+        let old_seg_cost = if old_clear {
+            polyline_metrics(grid, old_pts).map_or(f64::INFINITY, |m| m.0)
+        } else {
+            f64::INFINITY
+        };
         let has_no_fly = st.cells.iter().any(|&c| grid.is_no_fly_at(c as usize));
         let mut srep = StretchReport {
             first_segment: st.first,

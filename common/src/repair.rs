@@ -78,7 +78,8 @@ pub struct StretchReport {
     pub branch: Branch,
     /// True when the new stretch replaced the old one.
     pub replaced: bool,
-    /// Cost of the old stretch on the new map, and whether it is still flyable.
+    /// Cost of the old stretch on the new map (infinite once it is no longer flyable: then
+    /// any flyable candidate replaces it), and whether it is still flyable.
     pub old_cost: f64,
     pub old_clear: bool,
     /// Cost of the candidate as searched (the cell chain between the stretch's ends), and

@@ -30,6 +30,7 @@
 
 mod geom;
 
+use std::collections::BinaryHeap;
 use std::f64::consts::FRAC_PI_2;
 
 use serde::{Deserialize, Serialize};
@@ -2172,19 +2173,37 @@ fn deviation_to_polyline(
     };
     // The margin covers the rounding between a bound and the sampled points.
     let below_max = |bound: f64, max2: f64| bound + 1e-9 * (1.0 + bound) < max2.sqrt();
-    let mut legs: Vec<(f64, usize)> = segments
+    // Legs are taken best bound first, each bound refined only when the leg comes up: the
+    // ellipse bound (`ellipse_bound`, no trigonometry past the leg's end point), then the loose
+    // one, then the exact one. A leg whose current bound is below the maximum cannot raise
+    // it, and neither can any leg after it.
+    let mut legs: BinaryHeap<LegBound> = segments
         .iter()
         .zip(orig_of)
         .enumerate()
-        .map(|(j, (seg, &o))| (loose_bound(seg, o), j))
+        .map(|(j, (seg, &o))| LegBound {
+            bound: ellipse_bound(points, seg, o),
+            stage: 0,
+            j,
+        })
         .collect();
-    legs.sort_by(|x, y| y.0.total_cmp(&x.0).then(x.1.cmp(&y.1)));
     let mut coarse: Vec<(usize, f64, f64)> = Vec::new();
-    for &(loose, j) in &legs {
-        if below_max(loose, max2) {
+    while let Some(LegBound { bound, stage, j }) = legs.pop() {
+        if below_max(bound, max2) {
             break; // and so is every leg after it
         }
         let (seg, o) = (&segments[j], orig_of[j]);
+        if stage == 0 {
+            let loose = loose_bound(seg, o);
+            // A bound at least as tight as both: when the loose one is the looser, the leg
+            // keeps its place.
+            legs.push(LegBound {
+                bound: loose.min(bound),
+                stage: 1,
+                j,
+            });
+            continue;
+        }
         if below_max(local_bound(seg, o), max2) {
             continue;
         }
@@ -2232,6 +2251,72 @@ fn deviation_to_polyline(
         }
     }
     max2.sqrt()
+}
+
+/// A leg in [`deviation_to_polyline`]'s queue: its best bound so far (0: the ellipse bound,
+/// 1: the loose one). Larger bounds first, then lower leg indices.
+#[derive(Debug, Clone, Copy)]
+struct LegBound {
+    bound: f64,
+    stage: u8,
+    j: usize,
+}
+
+impl PartialEq for LegBound {
+    fn eq(&self, o: &Self) -> bool {
+        self.cmp(o) == std::cmp::Ordering::Equal
+    }
+}
+
+impl Eq for LegBound {}
+
+impl PartialOrd for LegBound {
+    fn partial_cmp(&self, o: &Self) -> Option<std::cmp::Ordering> {
+        Some(self.cmp(o))
+    }
+}
+
+impl Ord for LegBound {
+    fn cmp(&self, o: &Self) -> std::cmp::Ordering {
+        self.bound
+            .total_cmp(&o.bound)
+            .then(o.j.cmp(&self.j))
+            .then(self.stage.cmp(&o.stage))
+    }
+}
+
+/// A bound of the distance from every point of leg `seg` (smoothed from input segment `o`)
+/// to the polyline `points` from the leg's two ends and its length alone. Every point `p` of
+/// a curve of length `L` from `A` to `B` has `|pA| + |pB| <= L`: it lies in the ellipse with
+/// foci `A` and `B` and major axis `L`, whose points are at most its semi-minor axis
+/// `sqrt(L^2 - |AB|^2) / 2` from the chord `AB`. The chord in turn lies within the larger of
+/// its ends' distances of a local segment (the distance to a segment is convex along the
+/// chord). So the bound is that semi-minor axis plus, over the local segments, the smallest
+/// of the larger end distance. Most legs run along their own input segment, whose ends lie on
+/// it: for a straight leg the bound is about 0, for a gentle one a fraction of its length.
+fn ellipse_bound(points: &[Point], seg: &DubinsPath, o: usize) -> f64 {
+    let nseg = points.len().saturating_sub(1);
+    let (lo, hi) = (o.saturating_sub(1), (o + 2).min(nseg));
+    if lo >= hi {
+        return f64::INFINITY;
+    }
+    let (a, b) = (seg.start.point(), seg.endpoint().point());
+    let len = seg.length();
+    let d = a.dist(b);
+    // The margin covers the rounding of the end point and of `L^2 - |AB|^2`, which for a
+    // straight leg is a difference of two nearly equal squares (its square root may then be
+    // off by about 1e-8 L).
+    let semi_minor = 0.5 * ((len * len - d * d).max(0.0).sqrt()) + 1e-7 * (1.0 + len);
+    let ends = (lo..hi)
+        .map(|k| {
+            geom::dist_to_segment(points[k], points[k + 1], a).max(geom::dist_to_segment(
+                points[k],
+                points[k + 1],
+                b,
+            ))
+        })
+        .fold(f64::INFINITY, f64::min);
+    semi_minor + ends
 }
 
 /// A bound of the distance from every point of leg `seg` (smoothed from input segment `o`)
@@ -2589,6 +2674,55 @@ mod tests {
             }
         }
         assert!(far > 20, "{far}");
+    }
+
+    #[test]
+    fn the_ellipse_bound_holds_at_every_point_of_a_leg() {
+        // Legs between points on or near the middle segment of a random polyline, with any
+        // headings (loops included): every sample lies within the bound of a local segment.
+        let mut rng = SplitMix64::new(23);
+        let (mut legs, mut small) = (0, 0);
+        while legs < 2000 {
+            let points: Vec<Point> = (0..4)
+                .map(|_| Point::new(rng.range_f64(0.0, 200.0), rng.range_f64(0.0, 200.0)))
+                .collect();
+            let near = |rng: &mut SplitMix64, off: f64| {
+                let q = points[1].lerp(points[2], rng.range_f64(0.0, 1.0));
+                Point::new(
+                    q.x_m + rng.range_f64(-off, off),
+                    q.y_m + rng.range_f64(-off, off),
+                )
+            };
+            let off = [0.0, 0.5, 5.0][rng.below(3) as usize];
+            let (a, b) = (near(&mut rng, off), near(&mut rng, off));
+            let along = (b.y_m - a.y_m).atan2(b.x_m - a.x_m);
+            let heading = |rng: &mut SplitMix64| match rng.below(3) {
+                0 => along,
+                1 => along + rng.range_f64(-0.3, 0.3),
+                _ => rng.range_f64(-std::f64::consts::PI, std::f64::consts::PI),
+            };
+            let (h0, h1) = (heading(&mut rng), heading(&mut rng));
+            let r = rng.range_f64(2.0, 30.0);
+            let Ok(leg) = DubinsPath::shortest(Pose::at(a, h0), Pose::at(b, h1), r) else {
+                continue;
+            };
+            legs += 1;
+            let bound = ellipse_bound(&points, &leg, 1);
+            let worst = leg
+                .sample_many(0.05)
+                .iter()
+                .map(|q| {
+                    points
+                        .windows(2)
+                        .map(|w| geom::dist_to_segment(w[0], w[1], q.point()))
+                        .fold(f64::INFINITY, f64::min)
+                })
+                .fold(0.0, f64::max);
+            assert!(worst <= bound, "{worst} > {bound}: {leg:?} {points:?}");
+            small += usize::from(bound < 0.25 * leg.length());
+        }
+        // Not vacuous: it is far below the trivial half length for many of them.
+        assert!(small > 300, "{small}");
     }
 
     #[test]
