@@ -277,7 +277,7 @@ pub fn repair(
                 cells: Vec::new(),
             },
         };
-        flood_fill(ws, grid, diff, &seeds, &mut st, &mut report);
+        flood_fill(ws, memo, grid, diff, &seeds, &mut st, &mut report);
         stretches.push(st);
     }
     report.segments_found = stretches.len();
@@ -569,15 +569,37 @@ fn remaining<'a>(b: &Budget<'a>, report: &RepairReport) -> Budget<'a> {
     }
 }
 
-/// Marks the 8-connected M_diff component(s) containing `seeds` with the stretch's id.
+/// Marks the 8-connected M_diff component(s) containing `seeds` with the stretch's id. With
+/// the change's memo, the components come labelled from it ([`RepairMemo::diff_areas`]):
+/// the same cells, counted as visited as the fill would count them.
 fn flood_fill(
     ws: &mut BorderlandWorkspace,
+    memo: Option<&RepairMemo>,
     grid: &RiskGrid,
     diff: &DiffMap,
     seeds: &[u32],
     st: &mut Stretch,
     report: &mut RepairReport,
 ) {
+    if let Some(areas) = memo.and_then(|m| m.diff_areas(grid, diff))
+        && seeds.iter().all(|&s| areas.component(s).is_some())
+    {
+        // A marked cell's whole component is marked (areas are only ever marked whole), so
+        // an unmarked seed's component is new to the stretch.
+        for &s in seeds {
+            if ws.area[s as usize] == st.id {
+                continue;
+            }
+            for &c in areas.component(s).into_iter().flatten() {
+                if ws.area[c as usize] != st.id {
+                    ws.area[c as usize] = st.id;
+                    st.cells.push(c);
+                    report.cells_visited += 1;
+                }
+            }
+        }
+        return;
+    }
     let w = grid.width() as i64;
     let h = grid.height() as i64;
     // A component holds at most every raised cell; a large change's component grows past

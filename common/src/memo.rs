@@ -24,9 +24,10 @@
 
 use std::collections::HashMap;
 use std::hash::{BuildHasherDefault, Hasher};
-use std::sync::Mutex;
 use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::{Arc, Mutex};
 
+use crate::delta::DiffMap;
 use crate::dubins::{DubinsError, DubinsPath, Pose};
 use crate::grid::{Cell, Point, RiskGrid};
 use crate::path::Polyline;
@@ -173,6 +174,8 @@ pub struct RepairMemo {
     dubins: Mutex<FastMap<DubinsKey, DubinsPath>>,
     legs: Mutex<FastMap<LegKey, Result<f64, Conflict>>>,
     deviations: Mutex<FastMap<DeviationKey, f64>>,
+    /// The changed areas of the change the repairs run for ([`Self::diff_areas`]).
+    areas: Mutex<Option<Arc<DiffAreas>>>,
     counts: [AtomicU64; 10],
     /// Bytes of the stored entries ([`Self::memory_bytes`]).
     bytes: std::sync::atomic::AtomicUsize,
@@ -200,6 +203,7 @@ impl RepairMemo {
             dubins: Mutex::default(),
             legs: Mutex::default(),
             deviations: Mutex::default(),
+            areas: Mutex::default(),
             counts: Default::default(),
             bytes: Default::default(),
         }
@@ -420,6 +424,28 @@ impl RepairMemo {
         got.expect("the measure always gives a value").0
     }
 
+    /// The 8-connected components of `diff`'s raised cells on `grid`, labelled at the first
+    /// call and shared by every later one with the same change. `None` when `diff` is not
+    /// known to be the change written into this memo's grid ([`DiffMap::stamps`]), or when
+    /// its labels would not fit in [`MAX_BYTES`].
+    pub(crate) fn diff_areas(&self, grid: &RiskGrid, diff: &DiffMap) -> Option<Arc<DiffAreas>> {
+        let stamps = diff
+            .stamps()
+            .filter(|s| s.1 == self.stamp && self.is_for(grid))?;
+        let mut slot = lock(&self.areas);
+        if let Some(a) = slot.as_ref().filter(|a| a.stamps == stamps) {
+            return Some(a.clone());
+        }
+        let size = diff.increased_count() * DiffAreas::BYTES_PER_CELL;
+        if self.bytes.load(Ordering::Relaxed) + size > MAX_BYTES {
+            return None;
+        }
+        let a = Arc::new(DiffAreas::label(grid, diff, stamps));
+        self.bytes.fetch_add(size, Ordering::Relaxed);
+        *slot = Some(a.clone());
+        Some(a)
+    }
+
     /// The value stored under `key` in `table`, or `compute()`'s, stored when there is one,
     /// with whether it came from the table; `hit_run` names the two counters and `extra`
     /// the bytes a value holds beyond the entry itself (heap parts, the key's included).
@@ -440,6 +466,77 @@ impl RepairMemo {
         let size = std::mem::size_of::<(K, V)>() + SLOT_BYTES + extra(&v);
         self.insert(table, key, v.clone(), size);
         Some((v, false))
+    }
+}
+
+/// A map change's changed areas: the 8-connected components of its raised cells
+/// (`M_diff = 1`), as Borderland's flood fill finds them. Every repair of the change floods
+/// the same areas (a change that crosses many paths crosses them at the same few areas), so
+/// they are labelled once ([`RepairMemo::diff_areas`]) and a repair takes the components of
+/// its seeds.
+#[derive(Debug)]
+pub(crate) struct DiffAreas {
+    /// The [`DiffMap::stamps`] of the change.
+    stamps: (u64, u64),
+    /// Component of each raised cell (by cell index `y * width + x`).
+    of_cell: FastMap<u32, u32>,
+    /// Each component's cell indices, in increasing order.
+    cells: Vec<Vec<u32>>,
+}
+
+impl DiffAreas {
+    /// Bytes per raised cell: its table slot and its place in a component's list.
+    const BYTES_PER_CELL: usize = 8 + SLOT_BYTES + 4;
+
+    fn label(grid: &RiskGrid, diff: &DiffMap, stamps: (u64, u64)) -> Self {
+        let (w, h) = (i64::from(grid.width()), i64::from(grid.height()));
+        let raised = diff.increased_cells();
+        let mut of_cell: FastMap<u32, u32> = FastMap::default();
+        of_cell.reserve(raised.len());
+        let mut cells: Vec<Vec<u32>> = Vec::new();
+        let mut stack: Vec<u32> = Vec::new();
+        for c in raised {
+            let first = (c.y as usize * grid.width() as usize + c.x as usize) as u32;
+            if of_cell.contains_key(&first) {
+                continue;
+            }
+            let k = cells.len() as u32;
+            of_cell.insert(first, k);
+            let mut members = vec![first];
+            stack.push(first);
+            while let Some(i) = stack.pop() {
+                let (x, y) = (i64::from(i) % w, i64::from(i) / w);
+                for dy in -1..=1 {
+                    for dx in -1..=1 {
+                        let (nx, ny) = (x + dx, y + dy);
+                        if (dx, dy) == (0, 0) || nx < 0 || ny < 0 || nx >= w || ny >= h {
+                            continue;
+                        }
+                        let ni = (ny * w + nx) as u32;
+                        if !of_cell.contains_key(&ni)
+                            && diff.contains(Cell::new(nx as u32, ny as u32))
+                        {
+                            of_cell.insert(ni, k);
+                            members.push(ni);
+                            stack.push(ni);
+                        }
+                    }
+                }
+            }
+            members.sort_unstable();
+            cells.push(members);
+        }
+        Self {
+            stamps,
+            of_cell,
+            cells,
+        }
+    }
+
+    /// The cells of the component holding raised cell `cell` (an index), if it is raised.
+    pub(crate) fn component(&self, cell: u32) -> Option<&[u32]> {
+        let k = *self.of_cell.get(&cell)?;
+        Some(&self.cells[k as usize])
     }
 }
 
@@ -501,6 +598,54 @@ mod tests {
         assert!(memo.search(a, b, &plan, &other, 40).is_none());
         let s = memo.stats();
         assert_eq!((s.search_hits, s.search_runs), (1, 1));
+    }
+
+    #[test]
+    fn the_changed_areas_are_the_components_of_the_raised_cells() {
+        use crate::delta::{MapDelta, Patch, VersionedMap};
+        // Two blocks that touch at a corner (one area), a block apart from them, and a
+        // lowered block (not raised: no area), on a 12 x 8 map.
+        let mut map = VersionedMap::new(RiskGrid::uniform(12, 8, 5.0, 0.5).unwrap(), 1, 0);
+        let patch = |x0, y0, width, height, v: f32| Patch {
+            x0,
+            y0,
+            width,
+            height,
+            values: vec![v; (width * height) as usize],
+        };
+        let delta = MapDelta {
+            epoch: 1,
+            base_version: 0,
+            version: 1,
+            patches: vec![
+                patch(1, 1, 2, 2, 0.9),
+                patch(3, 3, 1, 2, 1.0),
+                patch(8, 1, 2, 1, 0.7),
+                patch(8, 5, 2, 2, 0.1),
+            ],
+        };
+        let diff = map.apply(&delta).unwrap();
+        let grid = &map.grid;
+        let memo = RepairMemo::new(grid);
+        let areas = memo
+            .diff_areas(grid, &diff)
+            .expect("the change written into the grid");
+        let at = |x: u32, y: u32| y * 12 + x;
+        let first = [at(1, 1), at(2, 1), at(1, 2), at(2, 2), at(3, 3), at(3, 4)];
+        assert_eq!(areas.component(at(3, 4)), Some(&first[..]));
+        assert_eq!(areas.component(at(1, 1)), Some(&first[..]));
+        assert_eq!(areas.component(at(9, 1)), Some(&[at(8, 1), at(9, 1)][..]));
+        assert_eq!(areas.component(at(8, 5)), None);
+        assert_eq!(areas.component(at(0, 0)), None);
+        // Labelled once: a second call shares them.
+        let again = memo.diff_areas(grid, &diff).unwrap();
+        assert!(Arc::ptr_eq(&areas, &again));
+        // A change between two whole maps, or one for another grid, is not shared.
+        let old = RiskGrid::uniform(12, 8, 5.0, 0.5).unwrap();
+        let between = DiffMap::between(&old, grid).unwrap();
+        assert!(memo.diff_areas(grid, &between).is_none());
+        let other = RepairMemo::new(&old);
+        assert!(other.diff_areas(&old, &diff).is_none());
     }
 
     #[test]
