@@ -441,7 +441,7 @@ impl RepairMemo {
             return None;
         }
         let a = Arc::new(DiffAreas::label(grid, diff, stamps));
-        self.bytes.fetch_add(size, Ordering::Relaxed);
+        self.bytes.fetch_add(a.memory_bytes(), Ordering::Relaxed);
         *slot = Some(a.clone());
         Some(a)
     }
@@ -485,7 +485,8 @@ pub(crate) struct DiffAreas {
 }
 
 impl DiffAreas {
-    /// Bytes per raised cell: its table slot and its place in a component's list.
+    /// Bytes per raised cell, for the check before labelling: its table slot (with spare
+    /// capacity) and its place in a component's list.
     const BYTES_PER_CELL: usize = 8 + SLOT_BYTES + 4;
 
     fn label(grid: &RiskGrid, diff: &DiffMap, stamps: (u64, u64)) -> Self {
@@ -531,6 +532,16 @@ impl DiffAreas {
             of_cell,
             cells,
         }
+    }
+
+    /// Bytes held: the table's slots (spare capacity included) and the components' lists.
+    fn memory_bytes(&self) -> usize {
+        self.of_cell.capacity() * (8 + 1)
+            + self
+                .cells
+                .iter()
+                .map(|c| std::mem::size_of::<Vec<u32>>() + 4 * c.capacity())
+                .sum::<usize>()
     }
 
     /// The cells of the component holding raised cell `cell` (an index), if it is raised.

@@ -2303,10 +2303,12 @@ fn ellipse_bound(points: &[Point], seg: &DubinsPath, o: usize) -> f64 {
     let (a, b) = (seg.start.point(), seg.endpoint().point());
     let len = seg.length();
     let d = a.dist(b);
-    // The margin covers the rounding of the end point and of `L^2 - |AB|^2`, which for a
-    // straight leg is a difference of two nearly equal squares (its square root may then be
-    // off by about 1e-8 L).
-    let semi_minor = 0.5 * ((len * len - d * d).max(0.0).sqrt()) + 1e-7 * (1.0 + len);
+    // `L - |AB|` is tiny on a straight leg, and the computed end point is off by rounding in
+    // proportion to the coordinates' size, not the leg's: `slack` widens it by far more than
+    // that rounding, so the ellipse still holds the leg on a map tens of kilometres across.
+    let slack = 1e-12 * (a.x_m.abs() + a.y_m.abs() + len);
+    let semi_minor =
+        0.5 * ((len - d + slack).max(0.0) * (len + d + slack)).sqrt() + 1e-9 * (1.0 + len);
     let ends = (lo..hi)
         .map(|k| {
             geom::dist_to_segment(points[k], points[k + 1], a).max(geom::dist_to_segment(
@@ -2683,8 +2685,15 @@ mod tests {
         let mut rng = SplitMix64::new(23);
         let (mut legs, mut small) = (0, 0);
         while legs < 2000 {
+            // Near the origin, or 20 km from it (rounding grows with the coordinates).
+            let far = if legs % 2 == 0 { 0.0 } else { 20_000.0 };
             let points: Vec<Point> = (0..4)
-                .map(|_| Point::new(rng.range_f64(0.0, 200.0), rng.range_f64(0.0, 200.0)))
+                .map(|_| {
+                    Point::new(
+                        far + rng.range_f64(0.0, 200.0),
+                        far + rng.range_f64(0.0, 200.0),
+                    )
+                })
                 .collect();
             let near = |rng: &mut SplitMix64, off: f64| {
                 let q = points[1].lerp(points[2], rng.range_f64(0.0, 1.0));
