@@ -45,7 +45,7 @@ use std::sync::Arc;
 
 use serde::{Deserialize, Serialize};
 
-use crate::delta::DiffMap;
+use crate::delta::{DiffMap, N8};
 use crate::grid::{Cell, Point, RiskGrid};
 use crate::los;
 use crate::memo::{RegionKey, RepairMemo, SearchAnswer};
@@ -153,17 +153,6 @@ struct Stretch {
     id: u32,
     cells: Vec<u32>,
 }
-
-const N8: [(i64, i64); 8] = [
-    (1, 0),
-    (-1, 0),
-    (0, 1),
-    (0, -1),
-    (1, 1),
-    (1, -1),
-    (-1, 1),
-    (-1, -1),
-];
 
 /// Borderland repair of `path` (from the UAV's position on) after the map became `grid`,
 /// with differential map `diff`.
@@ -581,58 +570,44 @@ fn flood_fill(
     st: &mut Stretch,
     report: &mut RepairReport,
 ) {
-    if let Some(areas) = memo.and_then(|m| m.diff_areas(grid, diff))
-        && seeds.iter().all(|&s| areas.component(s).is_some())
-    {
-        // A marked cell's whole component is marked (areas are only ever marked whole), so
-        // an unmarked seed's component is new to the stretch.
-        for &s in seeds {
-            if ws.area[s as usize] == st.id {
-                continue;
-            }
-            for &c in areas.component(s).into_iter().flatten() {
-                if ws.area[c as usize] != st.id {
-                    ws.area[c as usize] = st.id;
-                    st.cells.push(c);
-                    report.cells_visited += 1;
-                }
-            }
-        }
-        return;
-    }
-    let w = grid.width() as i64;
-    let h = grid.height() as i64;
+    let before = st.cells.len();
+    let shared = memo.and_then(|m| m.diff_areas(grid, diff));
+    let comps: Option<Vec<&[u32]>> = shared
+        .as_deref()
+        .and_then(|a| seeds.iter().map(|&s| a.component(s)).collect());
     // A component holds at most every raised cell; a large change's component grows past
     // the hint as before.
     let hint = diff.increased_count().min(1 << 12);
-    let mut stack: Vec<u32> = Vec::with_capacity(hint);
-    st.cells.reserve(hint);
-    for &s in seeds {
-        if ws.area[s as usize] != st.id {
-            ws.area[s as usize] = st.id;
-            st.cells.push(s);
-            stack.push(s);
-        }
+    if comps.is_none() {
+        st.cells.reserve(hint);
     }
-    while let Some(c) = stack.pop() {
-        report.cells_visited += 1;
-        let (x, y) = (c as i64 % w, c as i64 / w);
-        for (dx, dy) in N8 {
-            let (nx, ny) = (x + dx, y + dy);
-            if nx < 0 || ny < 0 || nx >= w || ny >= h {
-                continue;
-            }
-            let ni = (ny * w + nx) as usize;
-            if ws.area[ni] == st.id {
-                continue;
-            }
-            if diff.contains(Cell::new(nx as u32, ny as u32)) {
-                ws.area[ni] = st.id;
-                st.cells.push(ni as u32);
-                stack.push(ni as u32);
+    let (area, id, cells) = (&mut ws.area, st.id, &mut st.cells);
+    let mut claim = |c: u32| {
+        let new = area[c as usize] != id;
+        if new {
+            area[c as usize] = id;
+            cells.push(c);
+        }
+        new
+    };
+    if let Some(comps) = comps {
+        // Areas are only ever marked whole, so the claims of a seed's component are all new
+        // or all old.
+        for comp in comps {
+            for &c in comp {
+                claim(c);
             }
         }
+    } else {
+        let mut stack: Vec<u32> = Vec::with_capacity(hint);
+        for &s in seeds {
+            if claim(s) {
+                stack.push(s);
+            }
+        }
+        diff.grow_raised(grid.width(), grid.height(), &mut stack, claim);
     }
+    report.cells_visited += (st.cells.len() - before) as u64;
 }
 
 /// Tries the branches of Alg. 3 for one stretch. Returns the branch and the cell chain from

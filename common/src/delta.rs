@@ -99,6 +99,18 @@ impl PartialEq for Between {
     }
 }
 
+/// The eight neighbours of a cell, as `(dx, dy)`.
+pub(crate) const N8: [(i64, i64); 8] = [
+    (1, 0),
+    (-1, 0),
+    (0, 1),
+    (0, -1),
+    (1, 1),
+    (1, -1),
+    (-1, 1),
+    (-1, -1),
+];
+
 impl DiffMap {
     /// The [`RiskGrid::stamp`] of the grid before the change and of the grid after it, when
     /// this diff is exactly what a delta wrote into it ([`VersionedMap::apply`]): no cell
@@ -131,6 +143,34 @@ impl DiffMap {
     pub fn is_empty(&self) -> bool {
         self.increased == 0
     }
+    /// Grows 8-connected regions of raised cells (`M_diff = 1`) on a `width` x `height` grid:
+    /// pops each cell index of `stack` (cells already claimed) and offers each of its raised
+    /// neighbours to `claim`, which marks a cell new to the region and says so; a claimed
+    /// cell is pushed in turn. Borderland's flood fill and the memo's labelling of whole
+    /// areas ([`crate::memo`]) both grow through this one walk.
+    pub(crate) fn grow_raised(
+        &self,
+        width: u32,
+        height: u32,
+        stack: &mut Vec<u32>,
+        mut claim: impl FnMut(u32) -> bool,
+    ) {
+        let (w, h) = (i64::from(width), i64::from(height));
+        while let Some(c) = stack.pop() {
+            let (x, y) = (i64::from(c) % w, i64::from(c) / w);
+            for (dx, dy) in N8 {
+                let (nx, ny) = (x + dx, y + dy);
+                if nx < 0 || ny < 0 || nx >= w || ny >= h {
+                    continue;
+                }
+                let ni = (ny * w + nx) as u32;
+                if self.contains(Cell::new(nx as u32, ny as u32)) && claim(ni) {
+                    stack.push(ni);
+                }
+            }
+        }
+    }
+
     /// All cells with `M_diff = 1`.
     pub fn increased_cells(&self) -> Vec<Cell> {
         let mut v: Vec<Cell> = Vec::with_capacity(self.increased);

@@ -490,14 +490,13 @@ impl DiffAreas {
     const BYTES_PER_CELL: usize = 8 + SLOT_BYTES + 4;
 
     fn label(grid: &RiskGrid, diff: &DiffMap, stamps: (u64, u64)) -> Self {
-        let (w, h) = (i64::from(grid.width()), i64::from(grid.height()));
         let raised = diff.increased_cells();
         let mut of_cell: FastMap<u32, u32> = FastMap::default();
         of_cell.reserve(raised.len());
         let mut cells: Vec<Vec<u32>> = Vec::new();
         let mut stack: Vec<u32> = Vec::new();
         for c in raised {
-            let first = (c.y as usize * grid.width() as usize + c.x as usize) as u32;
+            let first = c.y * grid.width() + c.x;
             if of_cell.contains_key(&first) {
                 continue;
             }
@@ -505,25 +504,14 @@ impl DiffAreas {
             of_cell.insert(first, k);
             let mut members = vec![first];
             stack.push(first);
-            while let Some(i) = stack.pop() {
-                let (x, y) = (i64::from(i) % w, i64::from(i) / w);
-                for dy in -1..=1 {
-                    for dx in -1..=1 {
-                        let (nx, ny) = (x + dx, y + dy);
-                        if (dx, dy) == (0, 0) || nx < 0 || ny < 0 || nx >= w || ny >= h {
-                            continue;
-                        }
-                        let ni = (ny * w + nx) as u32;
-                        if !of_cell.contains_key(&ni)
-                            && diff.contains(Cell::new(nx as u32, ny as u32))
-                        {
-                            of_cell.insert(ni, k);
-                            members.push(ni);
-                            stack.push(ni);
-                        }
-                    }
+            diff.grow_raised(grid.width(), grid.height(), &mut stack, |ni| {
+                let new = !of_cell.contains_key(&ni);
+                if new {
+                    of_cell.insert(ni, k);
+                    members.push(ni);
                 }
-            }
+                new
+            });
             members.sort_unstable();
             cells.push(members);
         }

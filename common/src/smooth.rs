@@ -2254,7 +2254,8 @@ fn deviation_to_polyline(
 }
 
 /// A leg in [`deviation_to_polyline`]'s queue: its best bound so far (0: the ellipse bound,
-/// 1: the loose one). Larger bounds first, then lower leg indices.
+/// 1: the loose one too). Larger bounds first, then lower leg indices (a leg is in the queue
+/// once at a time).
 #[derive(Debug, Clone, Copy)]
 struct LegBound {
     bound: f64,
@@ -2278,10 +2279,7 @@ impl PartialOrd for LegBound {
 
 impl Ord for LegBound {
     fn cmp(&self, o: &Self) -> std::cmp::Ordering {
-        self.bound
-            .total_cmp(&o.bound)
-            .then(o.j.cmp(&self.j))
-            .then(self.stage.cmp(&o.stage))
+        self.bound.total_cmp(&o.bound).then(o.j.cmp(&self.j))
     }
 }
 
