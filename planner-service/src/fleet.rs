@@ -789,9 +789,18 @@ impl Fleet {
     }
 }
 
+/// Most results a repair thread hands over at once (see [`run_in_order`]).
+const MAX_HANDOVER: usize = 16;
+
 /// Runs `work` on every job, spread over one thread per workspace, and hands the results
-/// to `apply` in job order, each as soon as it and all earlier ones are done. One workspace
-/// runs everything on the calling thread.
+/// to `apply` in job order, each as soon as it and all earlier ones are done and handed
+/// over. One workspace runs everything on the calling thread.
+///
+/// A thread hands its results over in batches that double from one result to
+/// [`MAX_HANDOVER`]: the first updates go out at once, and later each hand-over (which may
+/// wake the calling thread, and through `apply` the publisher, on a core the other repair
+/// threads are using) is paid once per batch instead of once per UAV. The results and their
+/// order do not depend on it.
 fn run_in_order<J: Sync, R: Send>(
     workspaces: &mut [RepairWorkspace],
     jobs: &[J],
@@ -805,19 +814,28 @@ fn run_in_order<J: Sync, R: Send>(
         return;
     }
     let next = AtomicUsize::new(0);
-    let (tx, rx) = std::sync::mpsc::channel::<(usize, R)>();
+    let (tx, rx) = std::sync::mpsc::channel::<Vec<(usize, R)>>();
     std::thread::scope(|s| {
         for ws in workspaces.iter_mut() {
             let (tx, next) = (tx.clone(), &next);
             let spawned = std::thread::Builder::new()
                 .name("fleet-repair".into())
                 .spawn_scoped(s, move || {
+                    let mut batch = Vec::new();
+                    let mut size = 1;
                     loop {
                         let i = next.fetch_add(1, Ordering::Relaxed);
                         let Some(j) = jobs.get(i) else { break };
-                        if tx.send((i, work(ws, j))).is_err() {
-                            break;
+                        batch.push((i, work(ws, j)));
+                        if batch.len() >= size {
+                            if tx.send(std::mem::take(&mut batch)).is_err() {
+                                return;
+                            }
+                            size = (2 * size).min(MAX_HANDOVER);
                         }
+                    }
+                    if !batch.is_empty() {
+                        let _ = tx.send(batch);
                     }
                 });
             if let Err(e) = spawned {
@@ -828,8 +846,10 @@ fn run_in_order<J: Sync, R: Send>(
         drop(tx);
         let mut done: Vec<Option<R>> = std::iter::repeat_with(|| None).take(jobs.len()).collect();
         let mut next_apply = 0;
-        for (i, r) in rx.iter() {
-            done[i] = Some(r);
+        for batch in rx.iter() {
+            for (i, r) in batch {
+                done[i] = Some(r);
+            }
             while let Some(r) = done.get_mut(next_apply).and_then(Option::take) {
                 apply(next_apply, r);
                 next_apply += 1;

@@ -1275,3 +1275,37 @@ fn a_repair_stopped_by_its_deadline_never_keeps_a_blocked_path() {
         assert!(!fleet.held(&id("a")).unwrap().holding, "{what}");
     }
 }
+
+/// The repair threads hand their results over in batches: every job runs once, and its
+/// result reaches `apply` exactly once and in job order, for any number of jobs (batches
+/// that fill up, batches left half full at the end, no jobs) and threads, with jobs of
+/// uneven length so that the threads' batches interleave.
+#[test]
+fn results_reach_apply_once_each_in_job_order() {
+    use std::sync::atomic::{AtomicUsize, Ordering};
+    for threads in [2, 3] {
+        for n in [0usize, 1, 2, 7, 31, 32, 33, 200] {
+            let jobs: Vec<usize> = (0..n).collect();
+            let runs: Vec<AtomicUsize> = (0..n).map(|_| AtomicUsize::new(0)).collect();
+            let mut wss: Vec<RepairWorkspace> =
+                (0..threads).map(|_| RepairWorkspace::default()).collect();
+            let work = |_: &mut RepairWorkspace, j: &usize| {
+                runs[*j].fetch_add(1, Ordering::Relaxed);
+                // Every seventh job takes longer than the others.
+                if j % 7 == 3 {
+                    std::thread::sleep(std::time::Duration::from_micros(300));
+                }
+                j * 10
+            };
+            let mut seen = Vec::new();
+            run_in_order(&mut wss, &jobs, &work, &mut |i, r| seen.push((i, r)));
+            let want: Vec<(usize, usize)> = (0..n).map(|i| (i, i * 10)).collect();
+            assert_eq!(seen, want, "{threads} threads, {n} jobs");
+            let runs: Vec<usize> = runs.iter().map(|r| r.load(Ordering::Relaxed)).collect();
+            assert!(
+                runs.iter().all(|&r| r == 1),
+                "{threads} threads, {n} jobs: runs {runs:?}"
+            );
+        }
+    }
+}
