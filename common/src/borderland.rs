@@ -592,10 +592,12 @@ fn flood_fill(
     };
     if let Some(comps) = comps {
         // Areas are only ever marked whole, so the claims of a seed's component are all new
-        // or all old.
+        // or all old: its first cell tells which (many seeds share one component).
         for comp in comps {
-            for &c in comp {
-                claim(c);
+            if comp.first().is_some_and(|&c| claim(c)) {
+                for &c in &comp[1..] {
+                    claim(c);
+                }
             }
         }
     } else {
