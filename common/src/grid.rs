@@ -30,6 +30,14 @@ pub fn floor_to_i64(x: f64) -> i64 {
     t.saturating_sub(((t as f64) > x) as i64)
 }
 
+/// `floor_to_i64(x).clamp(0, hi)` for every `x` (and `hi >= 0`), in half the instructions:
+/// floor and truncation differ only below zero, where both clamp to 0. For cell indices
+/// that are clamped to the map anyway (cost walks, the cell under a point of a curve).
+#[inline(always)]
+pub fn floor_clamped(x: f64, hi: i64) -> i64 {
+    (x as i64).clamp(0, hi)
+}
+
 /// `x.ceil() as i64`, the same value for every `x`, without the library call (see
 /// [`floor_to_i64`]).
 #[inline(always)]
@@ -705,6 +713,13 @@ mod tests {
         for x in xs {
             assert_eq!(floor_to_i64(x), x.floor() as i64, "{x:e}");
             assert_eq!(ceil_to_i64(x), x.ceil() as i64, "{x:e}");
+            for hi in [0, 1, 338, i64::MAX] {
+                assert_eq!(
+                    floor_clamped(x, hi),
+                    floor_to_i64(x).clamp(0, hi),
+                    "{x:e} {hi}"
+                );
+            }
         }
     }
 

@@ -12,7 +12,7 @@
 //! The paper's own version, sampling at a step comparable to the resolution, is
 //! [`sampled_cost`].
 
-use crate::grid::{Cell, Point, RiskGrid, floor_to_i64};
+use crate::grid::{Cell, Point, RiskGrid, floor_clamped, floor_to_i64};
 
 /// Tolerance, in cells, for "touches": a segment passing within this distance of a cell's
 /// boundary counts as touching the cell.
@@ -274,8 +274,8 @@ pub fn exact_cost_up_to(grid: &RiskGrid, p: Point, q: Point, limit: f64) -> Opti
     while t < 1.0 {
         let tn = tu.min(tw).min(1.0);
         let tm = 0.5 * (t + tn);
-        let cu = floor_to_i64(u0 + du * tm).clamp(0, w - 1);
-        let cw = floor_to_i64(w0 + dw * tm).clamp(0, h - 1);
+        let cu = floor_clamped(u0 + du * tm, w - 1);
+        let cw = floor_clamped(w0 + dw * tm, h - 1);
         total += grid.risk(Cell::new(cu as u32, cw as u32)) * (tn - t) * len;
         t = tn;
         if total > limit {

@@ -11,7 +11,7 @@
 use std::f64::consts::{FRAC_PI_2, TAU};
 
 use crate::dubins::{DubinsPath, Pose, Steer, advance};
-use crate::grid::{Cell, Point, RiskGrid, ceil_to_i64, floor_to_i64};
+use crate::grid::{Cell, Point, RiskGrid, ceil_to_i64, floor_clamped, floor_to_i64};
 use crate::los::{self, TOUCH_EPS};
 
 /// One primitive of a Dubins path in world coordinates.
@@ -154,8 +154,8 @@ pub(crate) fn no_fly_at(grid: &RiskGrid, p: Point) -> Result<Option<Cell>, ()> {
 /// The cell whose open square contains `p` (clamped to the map).
 fn cell_of(grid: &RiskGrid, p: Point) -> Cell {
     let (u, w) = to_uw(grid, p);
-    let cx = floor_to_i64(u).clamp(0, grid.width() as i64 - 1);
-    let cy = floor_to_i64(w).clamp(0, grid.height() as i64 - 1);
+    let cx = floor_clamped(u, grid.width() as i64 - 1);
+    let cy = floor_clamped(w, grid.height() as i64 - 1);
     Cell::new(cx as u32, cy as u32)
 }
 
