@@ -37,6 +37,21 @@ fn ends_on_map(grid: &RiskGrid, p: Point, q: Point) -> Option<((f64, f64), (f64,
     (inside(a) && inside(b)).then_some((a, b))
 }
 
+/// The indices `floor(lo)..=floor(hi)` that lie in `0..n`, as `(first, last)`, or `None` when
+/// none does. Truncation stands in for `floor`: the two differ only below zero, which is
+/// below the range anyway (the lower end is raised to 0, an upper end below zero leaves
+/// nothing). For every input, NaN included, this gives the indices that the loop over
+/// `floor_to_i64(lo)..=floor_to_i64(hi)` skipping those outside `0..n` visits.
+#[inline(always)]
+fn on_map_range(lo: f64, hi: f64, n: i64) -> Option<(i64, i64)> {
+    if hi < 0.0 {
+        return None;
+    }
+    let first = (lo as i64).max(0);
+    let last = (hi as i64).min(n - 1);
+    (first <= last).then_some((first, last))
+}
+
 /// Calls `f` for every cell whose closed square the segment `p -> q` touches, in order along
 /// the segment. Returns `false` (early) if the segment leaves the map or `f` returns `false`.
 pub fn for_each_touched_cell(
@@ -50,17 +65,19 @@ pub fn for_each_touched_cell(
     };
     let du = u1 - u0;
     let dw = w1 - w0;
-    let c_first = floor_to_i64(u0.min(u1) - TOUCH_EPS);
-    let c_last = floor_to_i64(u0.max(u1) + TOUCH_EPS);
     // Columns in the direction of travel, then rows likewise: plain index loops (this runs
     // for every line-of-sight probe of post-optimization and every leg check, so no boxed
-    // iterators and no allocation).
-    for kc in 0..=(c_last - c_first) {
-        let c = if du >= 0.0 { c_first + kc } else { c_last - kc };
-        if c < 0 || c >= grid.width() as i64 {
-            // Only reachable through the tolerance at the map's own edge: nothing there.
-            continue;
-        }
+    // iterators and no allocation). Each range is `floor(lo)..=floor(hi)` cut to the map,
+    // computed as `on_map_range` does, without the floors.
+    let Some((c_lo, c_hi)) = on_map_range(
+        u0.min(u1) - TOUCH_EPS,
+        u0.max(u1) + TOUCH_EPS,
+        grid.width() as i64,
+    ) else {
+        return true;
+    };
+    for kc in 0..=(c_hi - c_lo) {
+        let c = if du >= 0.0 { c_lo + kc } else { c_hi - kc };
         // Parameter interval where u lies in [c - eps, c + 1 + eps].
         let (t0, t1) = if du.abs() < 1e-15 {
             (0.0, 1.0)
@@ -74,13 +91,15 @@ pub fn for_each_touched_cell(
         }
         let wa = w0 + dw * t0;
         let wb = w0 + dw * t1;
-        let r_first = floor_to_i64(wa.min(wb) - TOUCH_EPS);
-        let r_last = floor_to_i64(wa.max(wb) + TOUCH_EPS);
-        for kr in 0..=(r_last - r_first) {
-            let r = if dw >= 0.0 { r_first + kr } else { r_last - kr };
-            if r < 0 || r >= grid.height() as i64 {
-                continue;
-            }
+        let Some((r_lo, r_hi)) = on_map_range(
+            wa.min(wb) - TOUCH_EPS,
+            wa.max(wb) + TOUCH_EPS,
+            grid.height() as i64,
+        ) else {
+            continue;
+        };
+        for kr in 0..=(r_hi - r_lo) {
+            let r = if dw >= 0.0 { r_lo + kr } else { r_hi - kr };
             if !f(Cell::new(c as u32, r as u32)) {
                 return false;
             }
@@ -415,6 +434,52 @@ mod tests {
             }
         }
         (true, v)
+    }
+
+    /// `on_map_range` visits what the loop over `floor(lo)..=floor(hi)` that skips indices
+    /// off the map visits, for every kind of input.
+    #[test]
+    fn on_map_range_equals_the_floor_loop() {
+        let mut rng = crate::rng::SplitMix64::new(11);
+        let special = [
+            0.0,
+            -0.0,
+            -1e-9,
+            1e-9,
+            -1.0,
+            1.0,
+            -0.5,
+            2.0,
+            2.999_999_999,
+            3.0,
+            f64::NAN,
+            f64::NEG_INFINITY,
+            -1e300,
+            1e300,
+        ];
+        let mut xs: Vec<f64> = special.to_vec();
+        for _ in 0..3000 {
+            xs.push(rng.range_f64(-4.0, 8.0));
+            xs.push(rng.below(9) as f64 - 3.0 + [0.0, 1e-9, -1e-9][rng.below(3) as usize]);
+        }
+        for n in [1i64, 3, 5] {
+            for (i, &lo) in xs.iter().enumerate() {
+                // A few partners per value, `hi >= lo` as the walks ask (and NaN).
+                for &hi in xs.iter().skip(i % 97).step_by(97).take(40) {
+                    if hi < lo || hi > 1e6 {
+                        continue;
+                    }
+                    // (NaN bounds are 0 through `floor_to_i64`; far negative ones are cut
+                    // at -10, which the filter drops anyway.)
+                    let want: Vec<i64> = (floor_to_i64(lo).max(-10)..=floor_to_i64(hi))
+                        .filter(|c| (0..n).contains(c))
+                        .collect();
+                    let got: Vec<i64> =
+                        on_map_range(lo, hi, n).map_or(vec![], |(a, b)| (a..=b).collect());
+                    assert_eq!(got, want, "lo {lo:e} hi {hi:e} n {n}");
+                }
+            }
+        }
     }
 
     #[test]
