@@ -199,8 +199,11 @@ pub fn repair(
     let w = grid.width() as usize;
     let idx = |c: Cell| c.y as usize * w + c.x as usize;
 
-    // Check (lines 2-7): affected segments and the M_diff cells each touches.
-    let mut touched_diff: Vec<Vec<u32>> = vec![Vec::new(); pts.len() - 1];
+    // Check (lines 2-7): affected segments and the M_diff cells each touches, segment `i`'s
+    // in `touched[start[i]..start[i + 1]]` (one list for all, not one per segment).
+    let nseg = pts.len() - 1;
+    let mut touched: Vec<u32> = Vec::new();
+    let mut start: Vec<u32> = vec![0; nseg + 1];
     if let Some(bb) = diff.increased_bbox() {
         // M_diff = 1 only inside the box of its raised cells: a segment whose cells (within
         // a cell of its ends' cells) all lie outside it touches none, and is not walked. The
@@ -212,35 +215,34 @@ pub fn repair(
             .map(|s| los::may_touch_box(grid, s[0], s[1], bb))
             .collect();
         for (i, s) in pts.windows(2).enumerate() {
+            start[i] = touched.len() as u32;
             if !may[origin[i] as usize] || !los::may_touch_box(grid, s[0], s[1], bb) {
                 continue;
             }
             los::for_each_touched_cell(grid, s[0], s[1], |c| {
                 if diff.contains(c) {
-                    touched_diff[i].push(idx(c) as u32);
+                    touched.push(idx(c) as u32);
                 }
                 true
             });
         }
+        start[nseg] = touched.len() as u32;
     }
+    let touches = |i: usize| start[i] != start[i + 1];
     // Runs of affected segments, merged when they touch the same area.
     let mut stretches: Vec<Stretch> = Vec::new();
     let mut i = 0;
-    while i < touched_diff.len() {
-        if touched_diff[i].is_empty() {
+    while i < nseg {
+        if !touches(i) {
             i += 1;
             continue;
         }
         let first = i;
-        while i < touched_diff.len() && !touched_diff[i].is_empty() {
+        while i < nseg && touches(i) {
             i += 1;
         }
         let last = i - 1;
-        let seeds: Vec<u32> = touched_diff[first..=last]
-            .iter()
-            .flatten()
-            .copied()
-            .collect();
+        let seeds = &touched[start[first] as usize..start[last + 1] as usize];
         // Does this run touch the area of an earlier stretch?
         let earliest = seeds.iter().find_map(|&s| {
             let a = ws.area[s as usize];
@@ -266,7 +268,7 @@ pub fn repair(
                 cells: Vec::new(),
             },
         };
-        flood_fill(ws, memo, grid, diff, &seeds, &mut st, &mut report);
+        flood_fill(ws, memo, grid, diff, seeds, &mut st, &mut report);
         stretches.push(st);
     }
     report.segments_found = stretches.len();

@@ -162,7 +162,8 @@ pub fn simplify_collinear_indices(points: &[Point]) -> Vec<usize> {
     if points.len() < 3 {
         return (0..points.len()).collect();
     }
-    let mut out = vec![0];
+    let mut out = Vec::with_capacity(points.len());
+    out.push(0);
     for i in 1..points.len() - 1 {
         let a = points[out.last().copied().unwrap_or(0)];
         let b = points[i];

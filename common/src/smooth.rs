@@ -1900,7 +1900,9 @@ fn splice(
     // Prefix: the old waypoints after the UAV's leg, matched against points[1..] while both
     // agree; an old waypoint that is no vertex of the old polyline was inserted by the
     // smoother and lies on its segment.
-    let mut pre: Vec<(usize, usize)> = vec![(k0, 0)]; // (waypoint of the old curve, vertex)
+    // (waypoint of the old curve, vertex)
+    let mut pre: Vec<(usize, usize)> = Vec::with_capacity(n.min(nl + 1));
+    pre.push((k0, 0));
     {
         let mut q = 1;
         for (k, wp) in w.iter().enumerate().take(nl + 1).skip(k0 + 1) {
@@ -1917,7 +1919,7 @@ fn splice(
         }
     }
     // Suffix: the same from the goal backwards.
-    let mut suf: Vec<(usize, usize)> = Vec::new();
+    let mut suf: Vec<(usize, usize)> = Vec::with_capacity(n.min(nl + 1));
     {
         let mut q = n;
         for k in (k0 + 1..=nl).rev() {
@@ -1997,8 +1999,8 @@ fn splice(
     }
 
     // Kept legs, checked on the new map: (leg, input segment of `points` it lies on).
-    let mut kept_pre: Vec<(DubinsPath, usize)> = Vec::new();
-    let mut kept_suf: Vec<(DubinsPath, usize)> = Vec::new();
+    let mut kept_pre: Vec<(DubinsPath, usize)> = Vec::with_capacity(wi.saturating_sub(k0) + 1);
+    let mut kept_suf: Vec<(DubinsPath, usize)> = Vec::with_capacity(nl.saturating_sub(wj));
     if keep_pre {
         kept_pre.push((tail, 0));
         let mut q = 0;
