@@ -274,9 +274,27 @@ fn holds_angle(base: f64, lo: f64, hi: f64) -> bool {
 pub(crate) enum Touch {
     /// A point of the curve and a cell whose closed square contains it (`len` = 0), or an
     /// open stretch of `len` metres inside one cell.
-    Cell { cell: Cell, at: Point, len: f64 },
+    Cell { cell: Cell, at: At, len: f64 },
     /// The curve leaves the map near `at`.
     Outside { at: Point },
+}
+
+/// Where a [`Touch::Cell`] meets the curve: a point, or for a straight piece the point of
+/// the segment nearest the cell's centre, worked out only when asked for ([`At::point`]):
+/// a walk passes many cells, and only a no-fly one needs a point to report.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(crate) enum At {
+    Point(Point),
+    Nearest { a: Point, b: Point },
+}
+
+impl At {
+    pub(crate) fn point(self, grid: &RiskGrid, cell: Cell) -> Point {
+        match self {
+            At::Point(p) => p,
+            At::Nearest { a, b } => closest_on_segment(a, b, grid.cell_center(cell)),
+        }
+    }
 }
 
 /// Walks the cells a piece touches, in order. Stops early (returning `false`) when `f` does.
@@ -290,8 +308,11 @@ pub(crate) fn walk(grid: &RiskGrid, piece: &Piece, mut f: impl FnMut(Touch) -> b
                 }
             }
             los::for_each_touched_cell(grid, a, b, |cell| {
-                let at = closest_on_segment(a, b, grid.cell_center(cell));
-                f(Touch::Cell { cell, at, len: 0.0 })
+                f(Touch::Cell {
+                    cell,
+                    at: At::Nearest { a, b },
+                    len: 0.0,
+                })
             })
         }
         Shape::Arc { c, r, a0, sweep } => walk_arc(grid, c, r, a0, sweep, f),
@@ -378,7 +399,7 @@ fn walk_arc(
         if !cells_at(grid, p, |cell| {
             f(Touch::Cell {
                 cell,
-                at: p,
+                at: At::Point(p),
                 len: 0.0,
             })
         }) {
@@ -402,7 +423,7 @@ fn walk_arc(
                 let cell = cell_of(grid, m);
                 if !f(Touch::Cell {
                     cell,
-                    at: m,
+                    at: At::Point(m),
                     len: r * d,
                 }) {
                     return false;
@@ -643,7 +664,7 @@ fn check_piece_near(
     let walked = walk(grid, piece, |t| match t {
         Touch::Cell { cell, at, len } => {
             if grid.is_no_fly(cell) {
-                bad = Some((Some(cell), at));
+                bad = Some((Some(cell), at.point(grid, cell)));
                 return false;
             }
             if look_around && !near && last != Some(cell) {
