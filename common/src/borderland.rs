@@ -243,11 +243,17 @@ pub fn repair(
         }
         let last = i - 1;
         let seeds = &touched[start[first] as usize..start[last + 1] as usize];
-        // Does this run touch the area of an earlier stretch?
-        let earliest = seeds.iter().find_map(|&s| {
-            let a = ws.area[s as usize];
-            stretches.iter().position(|st| st.id == a)
-        });
+        // Does this run touch the area of an earlier stretch? Then it is merged with the
+        // earliest one it touches and every stretch after it, so that no area is claimed by
+        // two stretches (a run can touch an early stretch's area and a later one's, in
+        // either order).
+        let earliest = seeds
+            .iter()
+            .filter_map(|&s| {
+                let a = ws.area[s as usize];
+                stretches.iter().position(|st| st.id == a)
+            })
+            .min();
         let mut st = match earliest {
             Some(j) => {
                 let mut merged = stretches.drain(j..).collect::<Vec<_>>();
@@ -1273,6 +1279,60 @@ mod tests {
             spliced > 500 && refused > 200 && reused > 500,
             "{spliced} spliced, {refused} refused, {reused} held segments kept"
         );
+    }
+
+    /// A run of segments that touches a later stretch's area first and an earlier one's
+    /// after is merged from the earlier one: every area belongs to one stretch. The path
+    /// crosses wall A alone, then wall B alone, then B and A in one run (B's column is one
+    /// cell east of A's, so a crossing of both touches them without a gap).
+    #[test]
+    fn a_run_touching_two_stretches_merges_from_the_earliest() {
+        let (w, h) = (24u32, 24u32);
+        let g0 = RiskGrid::uniform(w, h, 1.0, 0.2).unwrap();
+        let mut g1 = g0.clone();
+        // Rows counted from the top; world y = h - row - 0.5 at a cell's centre.
+        let (a_rows, b_rows) = (2..=20, 10..=20);
+        for r in a_rows.clone() {
+            g1.set(Cell::new(10, r), 0.7).unwrap();
+        }
+        for r in b_rows.clone() {
+            g1.set(Cell::new(12, r), 0.7).unwrap();
+        }
+        let raised = a_rows.count() + b_rows.count();
+        let y = |row: u32| h as f64 - row as f64 - 0.5;
+        let points = vec![
+            Point::new(8.5, y(5)),   // west of A, at a row without B
+            Point::new(14.5, y(5)),  // across A only
+            Point::new(14.5, y(14)), // north, east of B
+            Point::new(11.5, y(14)), // across B only, into the gap column
+            Point::new(11.5, y(22)), // north along the gap, past both walls
+            Point::new(14.5, y(22)),
+            Point::new(14.5, y(16)),
+            Point::new(6.5, y(16)), // across B, then A
+        ];
+        let goal = g1.cell_at(*points.last().unwrap()).unwrap();
+        let diff = DiffMap::between(&g0, &g1).unwrap();
+        let path = CurrentPath::new(points);
+        let mut ws = BorderlandWorkspace::new();
+        let r = repair(
+            &mut ws,
+            &g1,
+            &diff,
+            &path,
+            goal,
+            &RepairOptions::default(),
+            &Budget::unlimited(),
+        )
+        .unwrap();
+        let areas: usize = r.report.stretches.iter().map(|s| s.area_cells).sum();
+        assert!(
+            areas <= raised,
+            "{areas} area cells over the stretches, {raised} raised: {:?}",
+            r.report.stretches
+        );
+        // The first crossing of A is a stretch of its own until the last run joins it.
+        assert_eq!(r.report.stretches.len(), 1, "{:?}", r.report.stretches);
+        assert_eq!(r.report.stretches[0].area_cells, raised);
     }
 
     /// The box test never skips a segment that touches a cell of the box.

@@ -67,8 +67,8 @@ pub fn for_each_touched_cell(
     let dw = w1 - w0;
     // Columns in the direction of travel, then rows likewise: plain index loops (this runs
     // for every line-of-sight probe of post-optimization and every leg check, so no boxed
-    // iterators and no allocation). Each range is `floor(lo)..=floor(hi)` cut to the map,
-    // computed as `on_map_range` does, without the floors.
+    // iterators and no allocation). Each range is `floor(lo)..=floor(hi)` cut to the map by
+    // `on_map_range` (truncation, no floors).
     let Some((c_lo, c_hi)) = on_map_range(
         u0.min(u1) - TOUCH_EPS,
         u0.max(u1) + TOUCH_EPS,
@@ -454,6 +454,7 @@ mod tests {
             3.0,
             f64::NAN,
             f64::NEG_INFINITY,
+            f64::INFINITY,
             -1e300,
             1e300,
         ];
@@ -466,14 +467,13 @@ mod tests {
             for (i, &lo) in xs.iter().enumerate() {
                 // A few partners per value, `hi >= lo` as the walks ask (and NaN).
                 for &hi in xs.iter().skip(i % 97).step_by(97).take(40) {
-                    if hi < lo || hi > 1e6 {
+                    if hi < lo {
                         continue;
                     }
-                    // (NaN bounds are 0 through `floor_to_i64`; far negative ones are cut
-                    // at -10, which the filter drops anyway.)
-                    let want: Vec<i64> = (floor_to_i64(lo).max(-10)..=floor_to_i64(hi))
-                        .filter(|c| (0..n).contains(c))
-                        .collect();
+                    // (NaN bounds are 0 through `floor_to_i64`; the loop's far ends are cut
+                    // at -10 and n + 10, which the filter drops anyway.)
+                    let (from, to) = (floor_to_i64(lo).max(-10), floor_to_i64(hi).min(n + 10));
+                    let want: Vec<i64> = (from..=to).filter(|c| (0..n).contains(c)).collect();
                     let got: Vec<i64> =
                         on_map_range(lo, hi, n).map_or(vec![], |(a, b)| (a..=b).collect());
                     assert_eq!(got, want, "lo {lo:e} hi {hi:e} n {n}");

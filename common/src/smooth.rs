@@ -1999,7 +1999,8 @@ fn splice(
     }
 
     // Kept legs, checked on the new map: (leg, input segment of `points` it lies on).
-    let mut kept_pre: Vec<(DubinsPath, usize)> = Vec::with_capacity(wi.saturating_sub(k0) + 1);
+    let mut kept_pre: Vec<(DubinsPath, usize)> =
+        Vec::with_capacity(if keep_pre { wi - k0 } else { 0 });
     let mut kept_suf: Vec<(DubinsPath, usize)> = Vec::with_capacity(nl.saturating_sub(wj));
     if keep_pre {
         kept_pre.push((tail, 0));

@@ -13,8 +13,8 @@
 //! with its own [`RepairWorkspace`] (full-grid search arrays, reused from change to change);
 //! a UAV holds only its path and, with D* Lite, its D* Lite search. Results are applied in UAV
 //! id order, so the updates and their revisions are the same whatever the number of threads,
-//! and each update is handed out as soon as it and those before it are done
-//! ([`Fleet::on_map_change_with`]).
+//! and each update is handed out as soon as it and those before it are done and their
+//! threads have handed them over, in batches of up to 16 ([`Fleet::on_map_change_with`]).
 //!
 //! Time is passed in (seconds on the service's monotonic clock) through [`Clock`].
 
@@ -582,9 +582,10 @@ impl Fleet {
     }
 
     /// [`Fleet::on_map_change`] handing each update (with the UAV's encoding) to `emit` as
-    /// soon as it is final, while later UAVs are still being repaired. The repairs are shared
-    /// by the repair threads; updates come in UAV id order and their revisions are those of a
-    /// repair one UAV after the other.
+    /// soon as it and those before it are done and handed over by their repair threads (in
+    /// batches of up to 16, see `run_in_order`), while later UAVs are still being repaired.
+    /// The repairs are shared by the repair threads; updates come in UAV id order and their
+    /// revisions are those of a repair one UAV after the other.
     pub fn on_map_change_with(
         &mut self,
         map: &VersionedMap,
@@ -828,10 +829,11 @@ fn run_in_order<J: Sync, R: Send>(
                         let Some(j) = jobs.get(i) else { break };
                         batch.push((i, work(ws, j)));
                         if batch.len() >= size {
-                            if tx.send(std::mem::take(&mut batch)).is_err() {
+                            size = (2 * size).min(MAX_HANDOVER);
+                            let full = std::mem::replace(&mut batch, Vec::with_capacity(size));
+                            if tx.send(full).is_err() {
                                 return;
                             }
-                            size = (2 * size).min(MAX_HANDOVER);
                         }
                     }
                     if !batch.is_empty() {
@@ -855,7 +857,9 @@ fn run_in_order<J: Sync, R: Send>(
                 next_apply += 1;
             }
         }
-        // Jobs no thread took (none could start): run them here, in order.
+        // Jobs no thread took (none could start), or whose results a thread still held when
+        // it panicked (`work` catches a repair's panics, so only a panic outside a repair
+        // gets here; the scope then panics anyway): run them here, in order.
         if next_apply < jobs.len() {
             let mut ws = RepairWorkspace::default();
             for (i, j) in jobs.iter().enumerate().skip(next_apply) {

@@ -273,7 +273,7 @@ fn holds_angle(base: f64, lo: f64, hi: f64) -> bool {
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub(crate) enum Touch {
     /// A point of the curve and a cell whose closed square contains it (`len` = 0), or an
-    /// open stretch of `len` metres inside one cell.
+    /// open stretch of `len` metres inside one cell; the point is `at.point(grid, cell)`.
     Cell { cell: Cell, at: At, len: f64 },
     /// The curve leaves the map near `at`.
     Outside { at: Point },
