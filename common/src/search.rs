@@ -1454,6 +1454,68 @@ mod tests {
         );
     }
 
+    /// A searcher carries only its stamped arrays from one search to the next: reused across
+    /// searches of every outcome (found, no path, budget spent, cancelled, windowed, maps of
+    /// other sizes), each search returns exactly what a fresh searcher returns.
+    #[test]
+    fn a_reused_searcher_equals_a_fresh_one() {
+        let mut rng = SplitMix64::new(23);
+        let mut reused = Searcher::new();
+        let (mut aborted, mut found) = (0, 0);
+        let stop = || true;
+        for trial in 0..1500 {
+            let (g, s, t) = random_case(&mut rng);
+            let o = [
+                PlanOptions::riskastar(0.0),
+                PlanOptions::riskastar(1.0),
+                PlanOptions::riskastar(3.0),
+                PlanOptions::astar(),
+                PlanOptions::rastar(),
+            ][trial % 5];
+            let budget = match rng.below(4) {
+                0 => Budget::expansions(rng.below(60)),
+                1 => Budget {
+                    check_every: 1 + rng.below(30) as u32,
+                    ..Budget::unlimited()
+                }
+                .with_stop(&stop),
+                _ => Budget::unlimited(),
+            };
+            let win = Window {
+                x0: 0,
+                y0: 0,
+                x1: g.width() - 1,
+                y1: rng.below(g.height() as u64) as u32,
+            };
+            let mut fresh = Searcher::new();
+            let (a, b) = if rng.below(3) == 0 {
+                (
+                    reused.search(&g, s, t, &o, &win, &budget),
+                    fresh.search(&g, s, t, &o, &win, &budget),
+                )
+            } else {
+                (
+                    reused.search(&g, s, t, &o, &Everywhere, &budget),
+                    fresh.search(&g, s, t, &o, &Everywhere, &budget),
+                )
+            };
+            assert_eq!(a, b, "trial {trial}: {o:?}");
+            assert_eq!(
+                reused.last_goal_g().map(f64::to_bits),
+                fresh.last_goal_g().map(f64::to_bits),
+                "trial {trial}"
+            );
+            match &a {
+                Ok(_) => found += 1,
+                Err(PlanError::BudgetExhausted { .. } | PlanError::Cancelled { .. }) => {
+                    aborted += 1
+                }
+                Err(_) => {}
+            }
+        }
+        assert!(found > 300 && aborted > 300, "{found} {aborted}");
+    }
+
     #[test]
     fn start_equals_goal() {
         let g = RiskGrid::uniform(3, 3, 1.0, 0.5).unwrap();
