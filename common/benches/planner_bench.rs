@@ -346,30 +346,110 @@ fn compare(name: &str, grid: &RiskGrid, queries: &[Query], reps: usize) -> Row {
     }
 }
 
-fn main() {
-    let args: Vec<String> = std::env::args().collect();
-    // `cargo test --all-targets` runs this binary without the `--bench` flag `cargo bench`
-    // passes: then a quick run (its cost checks still assert), one repetition.
+/// The parts `--only` selects.
+const PARTS: [&str; 10] = [
+    "paris",
+    "512",
+    "339",
+    "city",
+    "1k",
+    "alt",
+    "ra",
+    "post",
+    "po",
+    "clearance",
+];
+
+const USAGE: &str = "usage: planner_bench --bench [--quick] [--only PART] [--reps N] \
+[--instance TEXT] [--ours-only]
+  --quick          a short run (200 Paris scenarios, fewer queries, 3 repetitions)
+  --only PART      one part: paris|512|339|city|1k|alt|ra|post|po|clearance
+  --reps N         repetitions per query (default 7, 3 with --quick)
+  --instance TEXT  with --only alt: the instances whose name contains TEXT
+  --ours-only      time our planner alone, without the cost check against pathfinding
+Run through `cargo bench -p riskplan-common --bench planner_bench -- [FLAGS]`.";
+
+/// The command line. `cargo bench` passes `--bench`; without it (`cargo test
+/// --all-targets`) the bench makes a quick run with one repetition, and ignores the
+/// arguments meant for a test harness.
+#[derive(Debug)]
+struct Args {
+    under_test: bool,
+    quick: bool,
+    only: Option<String>,
+    reps: Option<usize>,
+    instance: Option<String>,
+}
+
+fn parse_args(args: &[String]) -> Result<Option<Args>, String> {
     let under_test = !args.iter().any(|a| a == "--bench");
-    let quick = under_test || args.iter().any(|a| a == "--quick");
-    // `--only paris|512|339|city|1k|alt|ra|post|po|clearance` runs one part (for profiling).
-    let only = args
-        .iter()
-        .position(|a| a == "--only")
-        .and_then(|i| args.get(i + 1).cloned());
+    let mut out = Args {
+        under_test,
+        quick: under_test,
+        only: None,
+        reps: None,
+        instance: None,
+    };
+    let mut it = args.iter();
+    while let Some(a) = it.next() {
+        let mut value = |flag: &str| {
+            it.next()
+                .cloned()
+                .ok_or_else(|| format!("{flag} needs a value"))
+        };
+        match a.as_str() {
+            "--help" | "-h" => return Ok(None),
+            "--bench" | "--ours-only" => {}
+            "--quick" => out.quick = true,
+            "--only" => {
+                let v = value("--only")?;
+                if !PARTS.contains(&v.as_str()) {
+                    return Err(format!(
+                        "--only {v:?}: no such part (one of {})",
+                        PARTS.join("|")
+                    ));
+                }
+                out.only = Some(v);
+            }
+            "--reps" => {
+                let v = value("--reps")?;
+                match v.parse::<usize>() {
+                    Ok(n) if n >= 1 => out.reps = Some(n),
+                    _ => return Err(format!("--reps {v:?}: want a whole number >= 1")),
+                }
+            }
+            "--instance" => out.instance = Some(value("--instance")?),
+            other if !under_test => return Err(format!("unknown argument {other:?}")),
+            _ => {}
+        }
+    }
+    Ok(Some(out))
+}
+
+fn main() {
+    let argv: Vec<String> = std::env::args().skip(1).collect();
+    let args = match parse_args(&argv) {
+        Ok(Some(a)) => a,
+        Ok(None) => {
+            println!("{USAGE}");
+            return;
+        }
+        Err(e) => {
+            eprintln!("planner_bench: {e}\n{USAGE}");
+            std::process::exit(2);
+        }
+    };
+    let under_test = args.under_test;
+    let quick = args.quick;
+    let only = args.only.clone();
     let on = |part: &str| only.as_deref().is_none_or(|o| o == part);
-    let reps = if under_test {
+    let reps = args.reps.unwrap_or(if under_test {
         1
     } else if quick {
         3
     } else {
         7
-    };
-    let reps = args
-        .iter()
-        .position(|a| a == "--reps")
-        .and_then(|i| args.get(i + 1)?.parse().ok())
-        .unwrap_or(reps);
+    });
     println!("# riskplan planning-core benchmark (riskA* k = 1 vs pathfinding::astar)\n");
 
     // Paris_1_256, uniform risk 0.5, every scenario of the .scen file.
@@ -515,10 +595,7 @@ fn main() {
         // (instance, landmarks, k, guided ms/query) for the target rows.
         let mut guided: Vec<(&str, usize, f64, f64)> = Vec::new();
         // `--instance TEXT` keeps the instances whose name contains TEXT (for profiling).
-        let pick = args
-            .iter()
-            .position(|a| a == "--instance")
-            .and_then(|i| args.get(i + 1).cloned());
+        let pick = args.instance.clone();
         // Under `cargo test` one landmark count is enough to run the checks.
         let counts: &[usize] = if under_test { &[8] } else { &[8, 16] };
         for &(name, g0, q0) in &po_sets {
