@@ -121,6 +121,13 @@ pub enum GridError {
     },
     #[error("cell size must be a finite positive number of metres, got {0}")]
     BadCellSize(f64),
+    /// Finite and positive, but no map of this project's kind (1 mm cells would be a
+    /// microscope, 100 km cells a continent per cell); outside the range, lengths of a
+    /// 2^31-cell map overflow or vanish in `f64` and every figure of a path becomes NaN.
+    #[error(
+        "cell size {0:e} m is outside the supported range [{MIN_CELL_SIZE_M} m, {MAX_CELL_SIZE_M} m]"
+    )]
+    CellSizeOutOfRange(f64),
     #[error("r_min must be in (0, 1), got {0}")]
     BadRMin(f64),
     #[error("invalid risk-cost {value} at row {row}, column {col}: must be a number in [0, 1]")]
@@ -192,6 +199,11 @@ impl PartialEq for ClearanceCache {
     }
 }
 
+/// Smallest cell size a grid accepts, metres (see [`GridError::CellSizeOutOfRange`]).
+pub const MIN_CELL_SIZE_M: f64 = 1e-3;
+/// Largest cell size a grid accepts, metres.
+pub const MAX_CELL_SIZE_M: f64 = 1e5;
+
 /// Largest value of the [`RiskGrid::clearance_field`]: cells farther than this from every
 /// no-fly cell and the map's edge hold it.
 pub const CLEARANCE_CAP: u8 = u8::MAX;
@@ -214,6 +226,9 @@ impl RiskGrid {
         }
         if !(cell_size_m.is_finite() && cell_size_m > 0.0) {
             return Err(GridError::BadCellSize(cell_size_m));
+        }
+        if !(MIN_CELL_SIZE_M..=MAX_CELL_SIZE_M).contains(&cell_size_m) {
+            return Err(GridError::CellSizeOutOfRange(cell_size_m));
         }
         if !(r_min.is_finite() && r_min > 0.0 && r_min < 1.0) {
             return Err(GridError::BadRMin(r_min));
@@ -764,6 +779,17 @@ mod tests {
             RiskGrid::new(3, 2, 0.0, 0.01, vec![0.5; 6]),
             Err(GridError::BadCellSize(_))
         ));
+        for cs in [1e308, 1e5 * 1.000_001, 1e-300, 0.000_999] {
+            let e = RiskGrid::new(3, 2, cs, 0.01, vec![0.5; 6]).unwrap_err();
+            assert_eq!(e, GridError::CellSizeOutOfRange(cs));
+        }
+        assert_eq!(
+            GridError::CellSizeOutOfRange(1e308).to_string(),
+            "cell size 1e308 m is outside the supported range [0.001 m, 100000 m]"
+        );
+        for cs in [MIN_CELL_SIZE_M, MAX_CELL_SIZE_M, 0.05] {
+            assert!(RiskGrid::new(3, 2, cs, 0.01, vec![0.5; 6]).is_ok(), "{cs}");
+        }
         assert!(matches!(
             RiskGrid::new(3, 2, 1.0, 0.0, vec![0.5; 6]),
             Err(GridError::BadRMin(_))

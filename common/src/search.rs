@@ -217,6 +217,12 @@ pub enum PlanError {
     Cancelled { expanded: u64 },
     #[error("invalid option: {0}")]
     BadOption(String),
+    /// The per-cell search state (16 bytes a cell) could not be allocated: the map is too
+    /// large for this machine's memory. A service keeps running and answers with this.
+    #[error(
+        "cannot allocate the search state of this {cells}-cell map ({bytes} bytes): not enough memory"
+    )]
+    OutOfMemory { cells: usize, bytes: usize },
 }
 
 /// The cells a search may use. Side cells of diagonal moves only need to be flyable.
@@ -588,9 +594,20 @@ impl Searcher {
 
     /// Prepares the per-cell state for a new search; O(1) unless the map size changed or the
     /// generation counter wrapped.
-    fn reset(&mut self, n: usize) {
+    fn reset(&mut self, n: usize) -> Result<(), PlanError> {
         if self.nodes.len() != n {
-            self.nodes = vec![NodeState::default(); n];
+            // Fallible: an allocation failure would abort the process, and a map of up to
+            // 2^31 cells (32 GiB of state) is accepted by the loaders.
+            self.nodes = Vec::new();
+            let mut nodes = Vec::new();
+            nodes
+                .try_reserve_exact(n)
+                .map_err(|_| PlanError::OutOfMemory {
+                    cells: n,
+                    bytes: n.saturating_mul(std::mem::size_of::<NodeState>()),
+                })?;
+            nodes.resize(n, NodeState::default());
+            self.nodes = nodes;
             self.generation = 0;
         }
         self.generation += 1;
@@ -601,6 +618,7 @@ impl Searcher {
             self.generation = 1;
         }
         self.last_goal_g = None;
+        Ok(())
     }
 
     /// One search from `start` to `goal` inside `region`. Cells outside the region are never
@@ -750,7 +768,7 @@ impl Searcher {
         edge: impl Fn(f64, f64, f64) -> f64,
         heur: impl Fn(usize, f64, f64) -> f64,
     ) -> Result<GridPath, PlanError> {
-        self.reset(grid.len());
+        self.reset(grid.len())?;
         self.queue.reset(spread);
         let open_stamp = self.generation * 2;
         #[cfg(test)]
@@ -1452,6 +1470,45 @@ mod tests {
             plan(&g, Cell::new(0, 0), Cell::new(99, 99), &o, &b),
             Err(PlanError::Cancelled { expanded: 5 })
         );
+    }
+
+    /// State the machine cannot hold is an error, not an abort, and the searcher stays
+    /// usable: a size whose byte count overflows, one no allocator can grant (16 PiB, beyond
+    /// a 64-bit process's address space even where the kernel overcommits), then a normal
+    /// search on the same searcher.
+    #[test]
+    fn search_state_too_large_for_memory_is_an_error() {
+        let mut s = Searcher::new();
+        for n in [usize::MAX / 4, 1usize << 50] {
+            assert_eq!(
+                s.reset(n),
+                Err(PlanError::OutOfMemory {
+                    cells: n,
+                    bytes: n.saturating_mul(16)
+                })
+            );
+            assert!(s.nodes.is_empty());
+        }
+        assert_eq!(
+            PlanError::OutOfMemory {
+                cells: 1 << 31,
+                bytes: 1 << 35
+            }
+            .to_string(),
+            "cannot allocate the search state of this 2147483648-cell map (34359738368 bytes): not enough memory"
+        );
+        let g = RiskGrid::new(4, 3, 1.0, 0.01, vec![0.5; 12]).unwrap();
+        let p = s
+            .search(
+                &g,
+                Cell::new(0, 0),
+                Cell::new(3, 2),
+                &PlanOptions::riskastar(1.0),
+                &Everywhere,
+                &Budget::unlimited(),
+            )
+            .unwrap();
+        assert_eq!(p.cells.len(), 4);
     }
 
     /// A searcher carries only its stamped arrays from one search to the next: reused across

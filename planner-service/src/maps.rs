@@ -49,6 +49,9 @@ impl MapFormat {
 /// Options a format does not use are reported in the log rather than silently dropped:
 /// `cell_size_m` only applies to `.map` files, the others carry their own cell size.
 pub fn load_map_file(path: &Path, opts: &LoadOptions) -> anyhow::Result<RiskGrid> {
+    if path.is_dir() {
+        bail!("{}: is a directory, not a map file", path.display());
+    }
     let format = MapFormat::of_path(path)?;
     let bytes =
         std::fs::read(path).with_context(|| format!("cannot read map file {}", path.display()))?;
@@ -79,6 +82,21 @@ pub fn load_map_file(path: &Path, opts: &LoadOptions) -> anyhow::Result<RiskGrid
         grid.no_fly_count()
     );
     Ok(grid)
+}
+
+/// Whether the map at `path` takes its flyable cells' risk from `--uniform-risk`: Moving AI
+/// maps and trinary Nav2 maps do, the others carry risk-costs. A file that cannot be read
+/// counts as taking it (loading it reports the real problem).
+pub fn has_uniform_risk(path: &Path) -> bool {
+    match MapFormat::of_path(path) {
+        Ok(MapFormat::MovingAi) => true,
+        Ok(MapFormat::Nav2) => std::fs::read(path)
+            .ok()
+            .and_then(|b| nav2::parse_yaml(&b, "").ok())
+            .is_none_or(|m| m.mode == nav2::Mode::Trinary),
+        Ok(MapFormat::Asc | MapFormat::Rpm) => false,
+        Err(_) => true,
+    }
 }
 
 /// A Nav2 image path is relative to the YAML's directory unless absolute.
@@ -119,6 +137,20 @@ mod tests {
         std::fs::write(dir.join("img.pgm"), &files.pgm).unwrap();
         let g = load_map_file(&dir.join("m.yaml"), &LoadOptions::default()).unwrap();
         assert_eq!((g.width(), g.height(), g.cell_size_m()), (3, 2, 0.5));
+        assert!(
+            !has_uniform_risk(&dir.join("m.yaml")),
+            "a scale-mode map has risk-costs"
+        );
+        let trinary = nav2::write(&grid, "img.pgm", nav2::WriteMode::Trinary);
+        std::fs::write(dir.join("t.yaml"), &trinary.yaml).unwrap();
+        assert!(has_uniform_risk(&dir.join("t.yaml")));
+        assert!(has_uniform_risk(Path::new("x.map")));
+        assert!(!has_uniform_risk(Path::new("x.asc")));
+        let e = load_map_file(&dir, &LoadOptions::default()).unwrap_err();
+        assert_eq!(
+            format!("{e:#}"),
+            format!("{}: is a directory, not a map file", dir.display())
+        );
         std::fs::remove_file(dir.join("img.pgm")).unwrap();
         let e = load_map_file(&dir.join("m.yaml"), &LoadOptions::default()).unwrap_err();
         let msg = format!("{e:#}");

@@ -21,7 +21,7 @@ use common::landmarks::Landmarks;
 use common::path::{GridPath, Polyline};
 use common::postopt::{self, LosCost};
 use common::search::Everywhere;
-use common::smooth::{self, SmoothOptions, Trajectory};
+use common::smooth::{self, SmoothOptions, SmoothTuning, Trajectory};
 use common::{Algorithm, Budget, Cell, Point, RiskGrid, Searcher};
 use serde_json::{Map, Value, json};
 
@@ -73,16 +73,17 @@ pub struct PlanArgs {
     /// riskastar (the paper's), 1 for astar and rastar.
     #[arg(long, value_name = "F", value_parser = parse_k, allow_negative_numbers = true)]
     pub k: Option<f64>,
-    /// RA* risk weight w: a move onto cell b costs dist + w * r(b) * cell size.
-    #[arg(long, value_name = "W", default_value_t = 1.0, value_parser = parse_non_negative,
+    /// RA* risk weight w: a move onto cell b costs dist + w * r(b) * cell size (default 1;
+    /// rastar only).
+    #[arg(long, value_name = "W", value_parser = parse_non_negative,
           allow_negative_numbers = true)]
-    pub ra_weight: f64,
+    pub ra_weight: Option<f64>,
     /// Post-optimize the grid path by line-of-sight shortcuts (paper Alg. 2).
     #[arg(long)]
     pub post_opt: bool,
-    /// Cost model of the shortcuts.
-    #[arg(long, value_enum, default_value_t = LosCostArg::Exact)]
-    pub los_cost: LosCostArg,
+    /// Cost model of the shortcuts (default exact; with --post-opt).
+    #[arg(long, value_enum)]
+    pub los_cost: Option<LosCostArg>,
     /// Smooth the final path with Dubins curves (needs --turn-radius-m).
     #[arg(long, requires = "turn_radius_m")]
     pub smooth: bool,
@@ -92,16 +93,25 @@ pub struct PlanArgs {
     /// Smallest radius the smoothing may fall back to near no-fly cells (default R / 4).
     #[arg(long, value_name = "R", value_parser = parse_positive, allow_negative_numbers = true)]
     pub min_turn_radius_m: Option<f64>,
+    /// Room every post-optimized shortcut and every Dubins leg keeps from no-fly cells,
+    /// metres, for a vehicle's tracking error. Default: the flight clearance the service
+    /// gives the paths its UAVs fly (1 m, at most a quarter cell; for smoothing also at most
+    /// half of --min-turn-radius-m). 0 is the paper's Alg. 2 and Sec. 5, which only forbid
+    /// touching no-fly cells.
+    #[arg(long, value_name = "M", value_parser = parse_non_negative,
+          allow_negative_numbers = true)]
+    pub clearance_m: Option<f64>,
     /// Output format.
     #[arg(long, value_enum, default_value_t = OutputFormat::Json)]
     pub format: OutputFormat,
     /// Write the output to this file instead of standard output.
     #[arg(long, value_name = "FILE")]
     pub out: Option<PathBuf>,
-    /// Risk-cost of flyable cells of maps without risk values (Moving AI .map, trinary Nav2).
-    #[arg(long, value_name = "R", default_value_t = 0.5, value_parser = parse_open_unit,
+    /// Risk-cost of flyable cells of maps without risk values (Moving AI .map, trinary Nav2;
+    /// default 0.5).
+    #[arg(long, value_name = "R", value_parser = parse_open_unit,
           allow_negative_numbers = true)]
-    pub uniform_risk: f64,
+    pub uniform_risk: Option<f64>,
     /// Cell size of Moving AI .map files, metres (default 1).
     #[arg(long, value_name = "M", value_parser = parse_positive, allow_negative_numbers = true)]
     pub cell_size_m: Option<f64>,
@@ -124,9 +134,18 @@ pub struct PlanArgs {
     #[arg(long, value_name = "M", default_value_t = 50.0, value_parser = parse_positive,
           allow_negative_numbers = true)]
     pub altitude_m: f64,
-    /// Longer side of the SVG picture, pixels.
-    #[arg(long, value_name = "PX", default_value_t = 1024)]
+    /// Longer side of the SVG picture, pixels (16 to 16384).
+    #[arg(long, value_name = "PX", default_value_t = 1024, value_parser = parse_svg_px)]
     pub svg_px: u32,
+}
+
+fn parse_svg_px(s: &str) -> Result<u32, String> {
+    match s.trim().parse::<u32>() {
+        Ok(n) if (16..=16384).contains(&n) => Ok(n),
+        _ => Err(format!(
+            "expected a picture size from 16 to 16384 pixels, got {s:?}"
+        )),
+    }
 }
 
 fn parse_landmarks(s: &str) -> Result<usize, String> {
@@ -211,6 +230,10 @@ struct Config {
     max_expansions: Option<u64>,
     post_opt: Option<LosCost>,
     smooth: Option<SmoothOptions>,
+    /// Room from no-fly cells of post-optimization's shortcuts (metres).
+    clearance_m: f64,
+    /// The smoother's knobs (its clearance included).
+    tuning: SmoothTuning,
 }
 
 /// One planned query.
@@ -266,6 +289,7 @@ impl Planned {
                 "avg_risk": self.path.avg_risk(),
             },
             "post_optimized": self.post.is_some(),
+            "clearance_m": cfg.clearance_m,
             "expanded": self.path.expanded,
             "solve_ms": self.solve_ms,
         });
@@ -318,9 +342,9 @@ fn plan_one(
     let solve_ms = ms_since(t);
 
     let t = Instant::now();
-    let post = cfg
-        .post_opt
-        .map(|mode| postopt::post_optimize(grid, &path.waypoints(grid), mode));
+    let post = cfg.post_opt.map(|mode| {
+        postopt::post_optimize_with_clearance(grid, &path.waypoints(grid), mode, cfg.clearance_m)
+    });
     let post_opt_ms = ms_since(t);
 
     let t = Instant::now();
@@ -332,7 +356,7 @@ fn plan_one(
                 None => postopt::simplify_collinear(&path.waypoints(grid)),
             };
             Some(
-                smooth::smooth_path(grid, &pts, so)
+                smooth::smooth_path_with(grid, &pts, so, &cfg.tuning)
                     .map_err(|e| anyhow::anyhow!("smoothing failed: {e}"))?,
             )
         }
@@ -403,9 +427,28 @@ fn render(grid: &RiskGrid, p: &Planned, cfg: &Config, args: &PlanArgs) -> anyhow
 type Query = (usize, Result<((i64, i64), (i64, i64)), String>);
 
 /// Parses a queries file: `sx,sy,gx,gy` per line, `#` comments, blank lines skipped.
-fn parse_queries(text: &str, file: &str) -> Vec<Query> {
+/// Query lines of a batch file. Each line stands alone: one that is not UTF-8 text or not four
+/// numbers is an error on its line, and the others are still planned. A leading UTF-8
+/// byte-order mark (spreadsheets on Windows write one) is skipped.
+fn parse_queries(bytes: &[u8], file: &str) -> Vec<Query> {
+    let bytes = bytes.strip_prefix(b"\xef\xbb\xbf").unwrap_or(bytes);
     let mut out = Vec::new();
-    for (i, raw) in text.split('\n').enumerate() {
+    for (i, raw) in bytes.split(|&b| b == b'\n').enumerate() {
+        let raw = match std::str::from_utf8(raw) {
+            Ok(t) => t,
+            Err(e) => {
+                out.push((
+                    i + 1,
+                    Err(format!(
+                        "{file}: line {}: not UTF-8 text (byte 0x{:02x} at column {})",
+                        i + 1,
+                        raw[e.valid_up_to()],
+                        e.valid_up_to() + 1
+                    )),
+                ));
+                continue;
+            }
+        };
         let line = raw.split('#').next().unwrap_or_default().trim();
         if line.is_empty() {
             continue;
@@ -438,10 +481,19 @@ fn write_output(out: Option<&Path>, text: &str) -> anyhow::Result<()> {
 
 pub fn run(args: PlanArgs) -> anyhow::Result<ExitCode> {
     let load = LoadOptions {
-        uniform_risk: args.uniform_risk,
+        uniform_risk: args
+            .uniform_risk
+            .unwrap_or(LoadOptions::default().uniform_risk),
         cell_size_m: args.cell_size_m,
         r_min: args.r_min,
     };
+    if args.uniform_risk.is_some() && !crate::maps::has_uniform_risk(&args.map) {
+        tracing::warn!(
+            "--uniform-risk is ignored: {} carries its own risk-costs (only Moving AI .map and \
+             trinary Nav2 maps have none)",
+            args.map.display()
+        );
+    }
     let mut grid = load_map_file(&args.map, &load)?;
     if let Some((lat, lon)) = args.geo_origin {
         if grid.geo().is_some() {
@@ -466,8 +518,13 @@ pub fn run(args: PlanArgs) -> anyhow::Result<ExitCode> {
             min_turn_radius_m: min,
         })
     } else {
-        if args.turn_radius_m.is_some() {
-            tracing::warn!("--turn-radius-m has no effect without --smooth");
+        for (flag, given) in [
+            ("--turn-radius-m", args.turn_radius_m.is_some()),
+            ("--min-turn-radius-m", args.min_turn_radius_m.is_some()),
+        ] {
+            if given {
+                tracing::warn!("{flag} has no effect without --smooth");
+            }
         }
         None
     };
@@ -484,19 +541,47 @@ pub fn run(args: PlanArgs) -> anyhow::Result<ExitCode> {
             Some((lm, ms_since(t)))
         }
     };
+    if args.ra_weight.is_some() && args.algorithm != Algorithm::RaStar {
+        tracing::warn!(
+            "--ra-weight has no effect on {}: it weighs RA*'s risk term",
+            args.algorithm
+        );
+    }
+    if args.los_cost.is_some() && !args.post_opt {
+        tracing::warn!("--los-cost has no effect without --post-opt");
+    }
+    if args.clearance_m.is_some() && !args.post_opt && !args.smooth {
+        tracing::warn!("--clearance-m has no effect without --post-opt or --smooth");
+    }
+    let clearance_m = args
+        .clearance_m
+        .unwrap_or_else(|| smooth::flight_clearance_m(&grid));
+    // The smoother needs its clearance below the smallest radius; the default yields to a
+    // tight radius as the service's does, a clearance the user asked for is checked as given.
+    let tuning = SmoothTuning {
+        clearance_m: match (&smooth, args.clearance_m) {
+            (Some(so), None) => clearance_m.min(0.5 * so.min_turn_radius_m),
+            _ => clearance_m,
+        },
+        ..SmoothTuning::default()
+    };
     let cfg = Config {
         opts: common::PlanOptions {
             algorithm: args.algorithm,
             k,
-            ra_weight: args.ra_weight,
+            ra_weight: args.ra_weight.unwrap_or(1.0),
         },
         landmarks,
         max_expansions: args.max_expansions,
-        post_opt: args.post_opt.then_some(match args.los_cost {
-            LosCostArg::Exact => LosCost::Exact,
-            LosCostArg::Sampled => LosCost::Sampled,
-        }),
+        post_opt: args
+            .post_opt
+            .then_some(match args.los_cost.unwrap_or(LosCostArg::Exact) {
+                LosCostArg::Exact => LosCost::Exact,
+                LosCostArg::Sampled => LosCost::Sampled,
+            }),
         smooth,
+        clearance_m,
+        tuning,
     };
     if let Some(so) = &cfg.smooth {
         for (what, r) in [
@@ -505,6 +590,14 @@ pub fn run(args: PlanArgs) -> anyhow::Result<ExitCode> {
         ] {
             crate::planning::check_turn_radius(&grid, what, r).map_err(anyhow::Error::msg)?;
         }
+        if cfg.tuning.clearance_m >= so.min_turn_radius_m {
+            bail!(
+                "--clearance-m {} must be below the smallest turn radius, --min-turn-radius-m \
+                 (default R / 4) = {} m",
+                crate::planning::fmt_num(cfg.tuning.clearance_m),
+                crate::planning::fmt_num(so.min_turn_radius_m)
+            );
+        }
     }
     let mut searcher = Searcher::new();
 
@@ -512,12 +605,12 @@ pub fn run(args: PlanArgs) -> anyhow::Result<ExitCode> {
         if args.format != OutputFormat::Json {
             bail!("--queries prints one JSON line per query: use --format json (the default)");
         }
-        let text = std::fs::read_to_string(qpath)
+        let bytes = std::fs::read(qpath)
             .with_context(|| format!("cannot read queries file {}", qpath.display()))?;
         let name = qpath.display().to_string();
         let mut out = String::new();
         let mut failed = 0usize;
-        let queries = parse_queries(&text, &name);
+        let queries = parse_queries(&bytes, &name);
         for (line, q) in &queries {
             let res = q
                 .clone()
@@ -576,7 +669,7 @@ mod tests {
     #[test]
     fn queries_file_lines() {
         let q = parse_queries(
-            "# header\n1,2,3,4\n\n 5 , 6,7,8 # trailing\r\n1,2,3\n",
+            b"# header\n1,2,3,4\n\n 5 , 6,7,8 # trailing\r\n1,2,3\n",
             "q.csv",
         );
         assert_eq!(q.len(), 3);
@@ -584,5 +677,27 @@ mod tests {
         assert_eq!(q[1], (4, Ok(((5, 6), (7, 8)))));
         assert_eq!(q[2].0, 5);
         assert!(q[2].1.as_ref().unwrap_err().contains("q.csv: line 5"));
+    }
+
+    #[test]
+    fn a_queries_file_with_a_bom_or_a_line_that_is_not_utf8() {
+        let q = parse_queries(b"\xef\xbb\xbf1,2,3,4\r\n\xff,1\n5,6,7,8\n", "q.csv");
+        assert_eq!(q.len(), 3);
+        assert_eq!(q[0], (1, Ok(((1, 2), (3, 4)))));
+        assert_eq!(
+            q[1],
+            (
+                2,
+                Err("q.csv: line 2: not UTF-8 text (byte 0xff at column 1)".to_string())
+            )
+        );
+        assert_eq!(q[2], (3, Ok(((5, 6), (7, 8)))));
+    }
+
+    #[test]
+    fn svg_size_is_bounded() {
+        assert_eq!(parse_svg_px("1024"), Ok(1024));
+        assert!(parse_svg_px("0").unwrap_err().contains("from 16 to 16384"));
+        assert!(parse_svg_px("100000").is_err());
     }
 }

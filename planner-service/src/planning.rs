@@ -43,14 +43,26 @@ pub const MIN_TURN_RADIUS_CELLS: f64 = 0.05;
 
 /// Checks a turn radius (`what` names the field) against [`MIN_TURN_RADIUS_CELLS`]; 0 means
 /// no smoothing and is accepted.
+/// A number for a message: as written for everyday magnitudes, in exponent form beyond them
+/// (`{}` of 1e307 prints 308 digits).
+pub fn fmt_num(x: f64) -> String {
+    if x == 0.0 || (1e-4..1e7).contains(&x.abs()) || !x.is_finite() {
+        format!("{x}")
+    } else {
+        format!("{x:e}")
+    }
+}
+
 pub fn check_turn_radius(grid: &RiskGrid, what: &str, r: f64) -> Result<(), String> {
     let min = grid.cell_size_m() * MIN_TURN_RADIUS_CELLS;
     if r == 0.0 || r >= min {
         Ok(())
     } else {
         Err(format!(
-            "{what} = {r} m is below {min} m, 1/20 of this map's {} m cells (0 turns smoothing off)",
-            grid.cell_size_m()
+            "{what} = {} m is below {} m, 1/20 of this map's {} m cells",
+            fmt_num(r),
+            fmt_num(min),
+            fmt_num(grid.cell_size_m())
         ))
     }
 }
@@ -381,6 +393,7 @@ pub fn plan_request(
         .turn_radius_m
         .unwrap_or(smooth_cfg.default_turn_radius_m);
     check_turn_radius(grid, "options.turn_radius_m", radius)
+        .map_err(|e| format!("{e} (0 turns smoothing off)"))
         .map_err(|m| with_id(ErrorReply::new(ErrorCode::InvalidRequest, m)))?;
     let traj = smooth(
         grid,
@@ -740,9 +753,12 @@ mod tests {
         assert_eq!((e.code, e.request_id), (ErrorCode::InvalidRequest, 7));
         assert_eq!(
             e.message,
-            "options.turn_radius_m = 0.000000001 m is below 0.5 m, 1/20 of this map's 10 m cells \
+            "options.turn_radius_m = 1e-9 m is below 0.5 m, 1/20 of this map's 10 m cells \
              (0 turns smoothing off)"
         );
+        assert_eq!(fmt_num(2.5e306), "2.5e306");
+        assert_eq!(fmt_num(0.05), "0.05");
+        assert_eq!(fmt_num(123456.5), "123456.5");
         assert!(with_radius(0.49).is_err());
         let (p, _) = with_radius(0.5).unwrap();
         assert!(p.trajectory.as_ref().is_some_and(|t| t.is_clear(&m.grid)));

@@ -791,7 +791,7 @@ fn smoothing_adds_a_trajectory_or_reports_why_not() {
     for (flags, want) in [
         (
             ["--turn-radius-m", "1e-9", "--min-turn-radius-m", "1e-9"],
-            "--turn-radius-m = 0.000000001 m is below 0.05 m",
+            "--turn-radius-m = 1e-9 m is below 0.05 m",
         ),
         (
             ["--turn-radius-m", "0.1", "--min-turn-radius-m", "0.01"],
@@ -852,6 +852,105 @@ fn every_map_format_plans() {
     ]);
     assert!(
         e.contains("g.yaml: line 1: image \"g.pgm\": cannot read"),
+        "{e}"
+    );
+}
+
+/// Offline post-optimization keeps the flight clearance the service's paths keep (1 m, at
+/// most a quarter cell) unless told otherwise; `--clearance-m 0` is the paper's Alg. 2, whose
+/// shortcut here passes a no-fly corner closer than that.
+#[test]
+fn post_optimized_shortcuts_keep_the_flight_clearance_by_default() {
+    let s = Scratch::new();
+    let text = "type octile\nheight 3\nwidth 5\nmap\n...@.\n..@..\n.....\n";
+    let map = s.file("diag.map", text);
+    let map_s = map.to_str().unwrap();
+    let grid = movingai::parse_map(text.as_bytes(), "diag.map", &Default::default()).unwrap();
+    let points = |v: &Value| -> Vec<Point> {
+        v["waypoints"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|q| Point::new(q[0].as_f64().unwrap(), q[1].as_f64().unwrap()))
+            .collect()
+    };
+    let keeps = |pts: &[Point], c: f64| {
+        pts.windows(2)
+            .all(|w| common::los::segment_keeps_clearance(&grid, w[0], w[1], c))
+    };
+    let args = [
+        "--map",
+        map_s,
+        "--start",
+        "4,0",
+        "--goal",
+        "0,0",
+        "--post-opt",
+    ];
+    let safe = ok_json(&args);
+    assert_eq!(safe["clearance_m"], 0.25);
+    assert!(keeps(&points(&safe), 0.25), "{:?}", points(&safe));
+    let paper = ok_json(&[&args[..], &["--clearance-m", "0"]].concat());
+    assert_eq!(paper["clearance_m"], 0.0);
+    assert!(!keeps(&points(&paper), 0.25), "{:?}", points(&paper));
+    assert!(
+        common::Polyline::new(&grid, points(&paper))
+            .unwrap()
+            .is_clear(&grid)
+    );
+    // The room costs something here, never more than the grid path.
+    assert!(paper["cost"].as_f64().unwrap() < safe["cost"].as_f64().unwrap());
+    assert!(safe["cost"].as_f64().unwrap() <= safe["grid_path"]["cost"].as_f64().unwrap() + 1e-9);
+    let e = fails(
+        &[
+            &args[..],
+            &["--smooth", "--turn-radius-m", "2", "--clearance-m", "0.5"],
+        ]
+        .concat(),
+    );
+    assert!(
+        e.contains("--clearance-m 0.5 must be below the smallest turn radius"),
+        "{e}"
+    );
+}
+
+/// Options that a run does not use are named in a warning, not dropped silently; a
+/// directory is not a map.
+#[test]
+fn unused_options_are_warned_about_and_a_directory_is_not_a_map() {
+    let s = Scratch::new();
+    let map = s.file("m.map", "type octile\nheight 1\nwidth 3\nmap\n...\n");
+    let map_s = map.to_str().unwrap();
+    let o = run(&[
+        "--map",
+        map_s,
+        "--start",
+        "0,0",
+        "--goal",
+        "2,0",
+        "--ra-weight",
+        "5",
+        "--los-cost",
+        "sampled",
+        "--min-turn-radius-m",
+        "1",
+        "--clearance-m",
+        "0.1",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let e = stderr(&o);
+    for w in [
+        "--ra-weight has no effect on riskastar",
+        "--los-cost has no effect without --post-opt",
+        "--min-turn-radius-m has no effect without --smooth",
+        "--clearance-m has no effect without --post-opt or --smooth",
+    ] {
+        assert!(e.contains(w), "missing {w:?} in {e}");
+    }
+    let dir = s.0.to_str().unwrap();
+    let e = fails(&["--map", dir, "--start", "0,0", "--goal", "2,0"]);
+    assert!(
+        e.contains(&format!("{dir}: is a directory, not a map file")),
         "{e}"
     );
 }

@@ -611,6 +611,7 @@ impl From<&PlanError> for ErrorCode {
             PlanError::BudgetExhausted { .. } => ErrorCode::Timeout,
             PlanError::Cancelled { .. } => ErrorCode::Cancelled,
             PlanError::BadOption(_) => ErrorCode::BadOption,
+            PlanError::OutOfMemory { .. } => ErrorCode::Internal,
         }
     }
 }
