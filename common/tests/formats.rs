@@ -794,3 +794,22 @@ fn rpm_malformed_messages() {
         "t.rpm: byte 77: wrong dimensions: runs: 5 cells, 3 x 2 = 6 expected"
     );
 }
+
+#[test]
+fn rpm_reserved_bytes_must_be_zero() {
+    let g = RiskGrid::new(3, 2, 1.0, 0.01, vec![0.1, 0.2, 0.3, 0.4, 0.5, 0.6]).unwrap();
+    let good = rpm::write(&g);
+    assert_eq!(&good[61..64], &[0, 0, 0]);
+    for (at, v, want) in [(61, 0x01, "0x01"), (62, 0x80, "0x80"), (63, 0xff, "0xff")] {
+        let mut b = good.clone();
+        b[at] = v;
+        let (e, s) = msg(rpm::parse(&seal(b), "t.rpm", &opts()));
+        assert!(matches!(e, FormatError::BadValue { .. }), "{s}");
+        assert_eq!(
+            s,
+            format!(
+                "t.rpm: byte {at}: bad value \"{want}\" for reserved: bytes 61 to 63 must be 0 in format version 1"
+            )
+        );
+    }
+}

@@ -199,6 +199,17 @@ pub fn parse(bytes: &[u8], file: &str, opts: &LoadOptions) -> Result<RiskGrid, F
     let lon = r.f64(44, "geo longitude")?;
     let geo_h = r.f64(52, "geo height")?;
     let enc = r.take::<1>(60, "encoding")?[0];
+    // Reserved bytes are 0 in version 1: a file that sets one was written for a layout this
+    // build does not know, and reading it as version 1 would silently drop what they mean.
+    let reserved = r.take::<3>(61, "reserved")?;
+    if let Some(k) = reserved.iter().position(|&b| b != 0) {
+        return Err(r.bad(
+            61 + k,
+            "reserved",
+            format!("0x{:02x}", reserved[k]),
+            "bytes 61 to 63 must be 0 in format version 1",
+        ));
+    }
     let payload_len = r.u64(64, "payload length")?;
     let end = (HEADER_LEN as u64)
         .checked_add(payload_len)
