@@ -813,3 +813,57 @@ fn rpm_reserved_bytes_must_be_zero() {
         );
     }
 }
+
+#[test]
+fn rpm_bad_cell_size_and_r_min_name_their_byte() {
+    let g = RiskGrid::new(3, 2, 1.0, 0.01, vec![0.1, 0.2, 0.3, 0.4, 0.5, 0.6]).unwrap();
+    let good = rpm::write(&g);
+    for (v, want) in [
+        (0.0, "0"),
+        (-2.5, "-2.5"),
+        (f64::NAN, "NaN"),
+        (f64::INFINITY, "inf"),
+    ] {
+        let mut b = good.clone();
+        b[20..28].copy_from_slice(&v.to_le_bytes());
+        let (e, s) = msg(rpm::parse(&seal(b), "t.rpm", &opts()));
+        assert!(matches!(e, FormatError::BadValue { .. }), "{s}");
+        assert_eq!(
+            s,
+            format!(
+                "t.rpm: byte 20: bad value \"{want}\" for cell size: must be a finite positive number of metres"
+            )
+        );
+    }
+    for (v, want) in [
+        (0.0, "0"),
+        (-0.1, "-0.1"),
+        (f64::NAN, "NaN"),
+        (1.0, "1"),
+        (2.0, "2"),
+    ] {
+        let mut b = good.clone();
+        b[28..36].copy_from_slice(&v.to_le_bytes());
+        let (e, s) = msg(rpm::parse(&seal(b.clone()), "t.rpm", &opts()));
+        assert!(matches!(e, FormatError::BadValue { .. }), "{s}");
+        let want = format!("t.rpm: byte 28: bad value \"{want}\" for r_min: must be in (0, 1)");
+        assert_eq!(s, want);
+        // The option replaces the file's r_min, but does not repair a file that is broken.
+        let o = LoadOptions {
+            r_min: Some(0.2),
+            ..opts()
+        };
+        assert_eq!(msg(rpm::parse(&seal(b), "t.rpm", &o)).1, want);
+    }
+    // A bad option is said to be the option, not the file's r_min.
+    let o = LoadOptions {
+        r_min: Some(1.5),
+        ..opts()
+    };
+    let (e, s) = msg(rpm::parse(&good, "t.rpm", &o));
+    assert!(matches!(e, FormatError::BadOption { .. }), "{s}");
+    assert_eq!(
+        s,
+        "t.rpm: invalid option r_min: 1.5 must be a number in (0, 1)"
+    );
+}

@@ -262,6 +262,21 @@ pub fn parse(bytes: &[u8], file: &str, opts: &LoadOptions) -> Result<RiskGrid, F
             format!("{width} x {height} is not a valid grid size"),
         ));
     }
+    // The rules of `RiskGrid::new`, checked here so that the error names the header field
+    // and its byte, not only the grid's complaint.
+    if !(cell_size.is_finite() && cell_size > 0.0) {
+        return Err(r.bad(
+            20,
+            "cell size",
+            cell_size.to_string(),
+            "must be a finite positive number of metres",
+        ));
+    }
+    // Checked even when the option replaces it: a file with a bad r_min is broken, and the
+    // option does not make it sound.
+    if !valid_r_min(file_r_min) {
+        return Err(r.bad(28, "r_min", file_r_min.to_string(), "must be in (0, 1)"));
+    }
     let cells = width as usize * height as usize;
     let payload = &bytes[HEADER_LEN..end - 4];
     let values: Vec<f32> = match enc {
@@ -315,13 +330,29 @@ pub fn parse(bytes: &[u8], file: &str, opts: &LoadOptions) -> Result<RiskGrid, F
     } else {
         None
     };
-    let r_min = opts.r_min.unwrap_or(file_r_min);
+    let r_min = match opts.r_min {
+        // Said to be the option's: the file has an r_min of its own, and a bare
+        // "r_min must be in (0, 1)" would send the user looking for a fault in it.
+        Some(o) if !valid_r_min(o) => {
+            return Err(FormatError::BadOption {
+                file: file.to_string(),
+                option: "r_min".into(),
+                detail: format!("{o} must be a number in (0, 1)"),
+            });
+        }
+        o => o.unwrap_or(file_r_min),
+    };
     RiskGrid::new(width, height, cell_size, r_min, values)
         .map(|g| g.with_geo(geo))
         .map_err(|e| FormatError::Grid {
             file: file.to_string(),
             error: e,
         })
+}
+
+/// `RiskGrid::new`'s rule for `r_min`.
+fn valid_r_min(r: f64) -> bool {
+    r.is_finite() && r > 0.0 && r < 1.0
 }
 
 fn decode_runs(
