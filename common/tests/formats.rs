@@ -737,21 +737,21 @@ fn rpm_malformed_messages() {
         s,
         "t.rpm: byte 100: wrong dimensions: payload length: 1 bytes after the checksum the header's length leads to"
     );
-    // A NaN value with a valid checksum: the grid's error, with the file name, row and column.
+    // A NaN value with a valid checksum: its byte, row and column.
     let mut nan = good.clone();
     nan[72 + 4 * 5..72 + 4 * 6].copy_from_slice(&f32::NAN.to_le_bytes());
     let (e, s) = msg(rpm::parse(&seal(nan), "t.rpm", &opts()));
-    assert!(matches!(e, FormatError::Grid { .. }));
+    assert!(matches!(e, FormatError::BadValue { .. }));
     assert_eq!(
         s,
-        "t.rpm: invalid risk-cost NaN at row 1, column 2: must be a number in [0, 1]"
+        "t.rpm: byte 92: bad value \"NaN\" for risk-cost at row 1, column 2: must be a number in [0, 1]"
     );
     let mut big = good.clone();
     big[72..76].copy_from_slice(&1.5f32.to_le_bytes());
     let (_, s) = msg(rpm::parse(&seal(big), "t.rpm", &opts()));
     assert_eq!(
         s,
-        "t.rpm: invalid risk-cost 1.5 at row 0, column 0: must be a number in [0, 1]"
+        "t.rpm: byte 72: bad value \"1.5\" for risk-cost at row 0, column 0: must be a number in [0, 1]"
     );
     // Width that does not match the payload.
     let mut wide = good.clone();
@@ -865,5 +865,33 @@ fn rpm_bad_cell_size_and_r_min_name_their_byte() {
     assert_eq!(
         s,
         "t.rpm: invalid option r_min: 1.5 must be a number in (0, 1)"
+    );
+}
+
+#[test]
+fn rpm_bad_risk_is_printed_as_the_stored_f32() {
+    // Raw: the value's own byte. 4 x 3 cells, row 2, column 3 is the last one.
+    let g = RiskGrid::new(4, 3, 1.0, 0.01, (1..=12).map(|k| k as f32 / 20.0).collect()).unwrap();
+    let mut raw = rpm::write(&g);
+    assert_eq!(raw[60], 0);
+    raw[72 + 4 * 11..72 + 4 * 12].copy_from_slice(&(-0.1f32).to_le_bytes());
+    let (e, s) = msg(rpm::parse(&seal(raw), "t.rpm", &opts()));
+    assert!(matches!(e, FormatError::BadValue { .. }), "{s}");
+    assert_eq!(
+        s,
+        "t.rpm: byte 116: bad value \"-0.1\" for risk-cost at row 2, column 3: must be a number in [0, 1]"
+    );
+    // Runs: the byte of the run's value and the run's first cell. Runs of 2 and 3 cells of a
+    // 5 x 1 map: the second, at payload bytes 5..10, starts at column 2.
+    let mut u = RiskGrid::uniform(5, 1, 1.0, 0.4).unwrap();
+    u.write_rect(2, 0, 3, 1, &[1.0; 3]).unwrap();
+    let mut runs = rpm::write(&u);
+    assert_eq!((runs[60], runs[72], runs[77]), (1, 2, 3));
+    runs[78..82].copy_from_slice(&(-0.1f32).to_le_bytes());
+    let (e, s) = msg(rpm::parse(&seal(runs), "t.rpm", &opts()));
+    assert!(matches!(e, FormatError::BadValue { .. }), "{s}");
+    assert_eq!(
+        s,
+        "t.rpm: byte 78: bad value \"-0.1\" for risk-cost at row 0, column 2: must be a number in [0, 1] (a run of 3 cells)"
     );
 }

@@ -168,7 +168,8 @@ impl Reader<'_> {
     }
 }
 
-/// Parses an `.rpm`. `r_min` of the options, when given, replaces the file's.
+/// Parses an `.rpm`. `r_min` of the options, when given, replaces the file's (which must still
+/// be valid).
 pub fn parse(bytes: &[u8], file: &str, opts: &LoadOptions) -> Result<RiskGrid, FormatError> {
     let r = Reader { b: bytes, file };
     let n = bytes.len().min(MAGIC.len());
@@ -293,10 +294,14 @@ pub fn parse(bytes: &[u8], file: &str, opts: &LoadOptions) -> Result<RiskGrid, F
                     ),
                 });
             }
-            payload
+            let values: Vec<f32> = payload
                 .chunks_exact(4)
                 .map(|c| f32::from_le_bytes(c.try_into().unwrap()))
-                .collect()
+                .collect();
+            if let Some(i) = values.iter().position(|&v| !valid_risk(v)) {
+                return Err(bad_risk(file, HEADER_LEN + 4 * i, i, width, values[i], ""));
+            }
+            values
         }
         ENC_RUNS => decode_runs(payload, cells, file, width, height)?,
         other => {
@@ -350,6 +355,26 @@ pub fn parse(bytes: &[u8], file: &str, opts: &LoadOptions) -> Result<RiskGrid, F
         })
 }
 
+/// `RiskGrid::new`'s rule for a risk-cost, checked here so that the error can name the byte
+/// and print the value as the f32 the file holds (the grid's error has it widened to f64,
+/// `-0.10000000149011612` for a stored `-0.1`).
+fn valid_risk(v: f32) -> bool {
+    (0.0..=1.0).contains(&v)
+}
+
+/// A risk-cost that fails [`valid_risk`]: stored at byte `at`, for the cell of row-major
+/// index `i` (the first of its run, for runs).
+fn bad_risk(file: &str, at: usize, i: usize, width: u32, v: f32, note: &str) -> FormatError {
+    let w = width as usize;
+    FormatError::BadValue {
+        file: file.to_string(),
+        at: Location::Byte(at),
+        field: format!("risk-cost at row {}, column {}", i / w, i % w),
+        value: v.to_string(),
+        detail: format!("must be a number in [0, 1]{note}"),
+    }
+}
+
 /// `RiskGrid::new`'s rule for `r_min`.
 fn valid_r_min(r: f64) -> bool {
     r.is_finite() && r > 0.0 && r < 1.0
@@ -399,7 +424,8 @@ fn decode_runs(
         let Some(v) = p.get(i..i + 4) else {
             return Err(err(i, "run value runs past the payload".into()));
         };
-        i += 4;
+        let v = f32::from_le_bytes(v.try_into().unwrap());
+        let first = total as usize;
         total += count;
         if total > cells as u64 {
             return Err(FormatError::WrongDimensions {
@@ -409,7 +435,12 @@ fn decode_runs(
                 detail: format!("more than the {width} x {height} = {cells} cells"),
             });
         }
-        runs.push((count as usize, f32::from_le_bytes(v.try_into().unwrap())));
+        if !valid_risk(v) {
+            let note = format!(" (a run of {count} cells)");
+            return Err(bad_risk(file, HEADER_LEN + i, first, width, v, &note));
+        }
+        i += 4;
+        runs.push((count as usize, v));
     }
     if total != cells as u64 {
         return Err(FormatError::WrongDimensions {
