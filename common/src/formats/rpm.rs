@@ -375,6 +375,14 @@ fn bad_risk(file: &str, at: usize, i: usize, width: u32, v: f32, note: &str) -> 
     }
 }
 
+/// Bytes as `0x85 0x80`, for errors about bytes that do not make a value.
+fn hex(b: &[u8]) -> String {
+    b.iter()
+        .map(|x| format!("0x{x:02x}"))
+        .collect::<Vec<_>>()
+        .join(" ")
+}
+
 /// `RiskGrid::new`'s rule for `r_min`.
 fn valid_r_min(r: f64) -> bool {
     r.is_finite() && r > 0.0 && r < 1.0
@@ -387,11 +395,13 @@ fn decode_runs(
     width: u32,
     height: u32,
 ) -> Result<Vec<f32>, FormatError> {
-    let err = |at: usize, detail: String| FormatError::BadValue {
+    // Every malformed run is named by the byte it starts at and shown as what it holds: the
+    // count, or the raw bytes where they do not make one.
+    let err = |at: usize, field: &str, value: String, detail: String| FormatError::BadValue {
         file: file.to_string(),
         at: Location::Byte(HEADER_LEN + at),
-        field: "runs".into(),
-        value: String::new(),
+        field: field.into(),
+        value,
         detail,
     };
     // The runs are read and counted first and the cells allocated only when they add up:
@@ -406,7 +416,13 @@ fn decode_runs(
         let mut shift = 0;
         loop {
             let Some(&b) = p.get(i) else {
-                return Err(err(start, "run count runs past the payload".into()));
+                return Err(err(
+                    start,
+                    "run count",
+                    hex(&p[start..]),
+                    "runs past the end of the payload (its last byte has the continuation bit 0x80)"
+                        .into(),
+                ));
             };
             i += 1;
             count |= ((b & 0x7f) as u64) << shift;
@@ -415,14 +431,32 @@ fn decode_runs(
             }
             shift += 7;
             if shift > 28 {
-                return Err(err(start, "run count longer than 5 bytes".into()));
+                return Err(err(
+                    start,
+                    "run count",
+                    hex(&p[start..i]),
+                    "longer than the 5 bytes of a LEB128 u32".into(),
+                ));
             }
         }
         if count == 0 {
-            return Err(err(start, "run of zero cells".into()));
+            return Err(err(
+                start,
+                "run count",
+                "0".into(),
+                "a run covers at least 1 cell".into(),
+            ));
         }
         let Some(v) = p.get(i..i + 4) else {
-            return Err(err(i, "run value runs past the payload".into()));
+            return Err(err(
+                start,
+                "run",
+                hex(&p[start..]),
+                format!(
+                    "a run of {count} cells whose value has {} of its 4 bytes before the end of the payload",
+                    p.len() - i
+                ),
+            ));
         };
         let v = f32::from_le_bytes(v.try_into().unwrap());
         let first = total as usize;
@@ -432,7 +466,9 @@ fn decode_runs(
                 file: file.to_string(),
                 at: Location::Byte(HEADER_LEN + start),
                 field: "runs".into(),
-                detail: format!("more than the {width} x {height} = {cells} cells"),
+                detail: format!(
+                    "a run of {count} cells brings them to {total}, more than the {width} x {height} = {cells} cells"
+                ),
             });
         }
         if !valid_risk(v) {
@@ -502,7 +538,7 @@ mod tests {
         .unwrap_err();
         assert_eq!(
             e.to_string(),
-            "f.rpm: byte 81: wrong dimensions: runs: more than the 65536 x 32768 = 2147483648 cells"
+            "f.rpm: byte 81: wrong dimensions: runs: a run of 2 cells brings them to 2147483649, more than the 65536 x 32768 = 2147483648 cells"
         );
         let mut short = Vec::new();
         push_varint(&mut short, 3);
@@ -516,6 +552,57 @@ mod tests {
         short.extend_from_slice(&1.0f32.to_le_bytes());
         let g = parse(&runs_file(2, 2, &short), "f.rpm", &LoadOptions::default()).unwrap();
         assert_eq!(g.values(), &[0.5, 0.5, 0.5, 1.0]);
+    }
+
+    #[test]
+    fn malformed_runs_name_their_byte_and_value() {
+        let run = |count: u32, v: f32| {
+            let mut p = Vec::new();
+            push_varint(&mut p, count);
+            p.extend_from_slice(&v.to_le_bytes());
+            p
+        };
+        let parse = |p: &[u8]| {
+            parse(&runs_file(2, 2, p), "f.rpm", &LoadOptions::default())
+                .unwrap_err()
+                .to_string()
+        };
+        // Each after a good run of 1 cell (payload bytes 0..5): the bad run starts at byte 77.
+        let mut p = run(1, 0.5);
+        p.extend_from_slice(&[0x85, 0x80]);
+        assert_eq!(
+            parse(&p),
+            "f.rpm: byte 77: bad value \"0x85 0x80\" for run count: runs past the end of the \
+             payload (its last byte has the continuation bit 0x80)"
+        );
+        let mut p = run(1, 0.5);
+        p.extend_from_slice(&[0x80; 5]);
+        p.extend_from_slice(&0.5f32.to_le_bytes());
+        assert_eq!(
+            parse(&p),
+            "f.rpm: byte 77: bad value \"0x80 0x80 0x80 0x80 0x80\" for run count: longer than \
+             the 5 bytes of a LEB128 u32"
+        );
+        let mut p = run(1, 0.5);
+        p.extend_from_slice(&run(0, 0.5));
+        assert_eq!(
+            parse(&p),
+            "f.rpm: byte 77: bad value \"0\" for run count: a run covers at least 1 cell"
+        );
+        let mut p = run(1, 0.5);
+        p.extend_from_slice(&[3, 0x00, 0x00]);
+        assert_eq!(
+            parse(&p),
+            "f.rpm: byte 77: bad value \"0x03 0x00 0x00\" for run: a run of 3 cells whose value \
+             has 2 of its 4 bytes before the end of the payload"
+        );
+        let mut p = run(1, 0.5);
+        p.push(3);
+        assert_eq!(
+            parse(&p),
+            "f.rpm: byte 77: bad value \"0x03\" for run: a run of 3 cells whose value has 0 of \
+             its 4 bytes before the end of the payload"
+        );
     }
 
     #[test]
