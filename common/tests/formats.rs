@@ -895,3 +895,17 @@ fn rpm_bad_risk_is_printed_as_the_stored_f32() {
         "t.rpm: byte 78: bad value \"-0.1\" for risk-cost at row 0, column 2: must be a number in [0, 1] (a run of 3 cells)"
     );
 }
+
+#[test]
+fn rpm_cut_inside_the_magic_says_magic() {
+    let (_, s) = msg(rpm::parse(&rpm::MAGIC[..5], "t.rpm", &opts()));
+    assert_eq!(
+        s,
+        "t.rpm: byte 5: truncated file: magic: 5 bytes, the field needs bytes 0..8"
+    );
+    let (_, s) = msg(rpm::parse(b"", "t.rpm", &opts()));
+    assert_eq!(
+        s,
+        "t.rpm: byte 0: truncated file: magic: 0 bytes, the field needs bytes 0..8"
+    );
+}

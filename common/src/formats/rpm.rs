@@ -180,6 +180,8 @@ pub fn parse(bytes: &[u8], file: &str, opts: &LoadOptions) -> Result<RiskGrid, F
             "not a riskplan .rpm map (the file does not start with \\x89RPM)".into(),
         ));
     }
+    // A file cut inside the magic is missing the magic, not the version that follows it.
+    r.take::<8>(0, "magic")?;
     let version = r.u16(8, "format version")?;
     if version != VERSION {
         return Err(r.header(
