@@ -168,7 +168,8 @@ impl Reader<'_> {
     }
 }
 
-/// Parses an `.rpm`. `r_min` of the options, when given, replaces the file's.
+/// Parses an `.rpm`. `r_min` of the options, when given, replaces the file's (which must still
+/// be valid).
 pub fn parse(bytes: &[u8], file: &str, opts: &LoadOptions) -> Result<RiskGrid, FormatError> {
     let r = Reader { b: bytes, file };
     let n = bytes.len().min(MAGIC.len());
@@ -179,6 +180,8 @@ pub fn parse(bytes: &[u8], file: &str, opts: &LoadOptions) -> Result<RiskGrid, F
             "not a riskplan .rpm map (the file does not start with \\x89RPM)".into(),
         ));
     }
+    // A file cut inside the magic is missing the magic, not the version that follows it.
+    r.take::<8>(0, "magic")?;
     let version = r.u16(8, "format version")?;
     if version != VERSION {
         return Err(r.header(
@@ -199,6 +202,17 @@ pub fn parse(bytes: &[u8], file: &str, opts: &LoadOptions) -> Result<RiskGrid, F
     let lon = r.f64(44, "geo longitude")?;
     let geo_h = r.f64(52, "geo height")?;
     let enc = r.take::<1>(60, "encoding")?[0];
+    // Reserved bytes are 0 in version 1: a file that sets one was written for a layout this
+    // build does not know, and reading it as version 1 would silently drop what they mean.
+    let reserved = r.take::<3>(61, "reserved")?;
+    if let Some(k) = reserved.iter().position(|&b| b != 0) {
+        return Err(r.bad(
+            61 + k,
+            "reserved",
+            format!("0x{:02x}", reserved[k]),
+            "bytes 61 to 63 must be 0 in format version 1",
+        ));
+    }
     let payload_len = r.u64(64, "payload length")?;
     let end = (HEADER_LEN as u64)
         .checked_add(payload_len)
@@ -251,6 +265,21 @@ pub fn parse(bytes: &[u8], file: &str, opts: &LoadOptions) -> Result<RiskGrid, F
             format!("{width} x {height} is not a valid grid size"),
         ));
     }
+    // The rules of `RiskGrid::new`, checked here so that the error names the header field
+    // and its byte, not only the grid's complaint.
+    if !(cell_size.is_finite() && cell_size > 0.0) {
+        return Err(r.bad(
+            20,
+            "cell size",
+            cell_size.to_string(),
+            "must be a finite positive number of metres",
+        ));
+    }
+    // Checked even when the option replaces it: a file with a bad r_min is broken, and the
+    // option does not make it sound.
+    if !valid_r_min(file_r_min) {
+        return Err(r.bad(28, "r_min", file_r_min.to_string(), "must be in (0, 1)"));
+    }
     let cells = width as usize * height as usize;
     let payload = &bytes[HEADER_LEN..end - 4];
     let values: Vec<f32> = match enc {
@@ -267,10 +296,14 @@ pub fn parse(bytes: &[u8], file: &str, opts: &LoadOptions) -> Result<RiskGrid, F
                     ),
                 });
             }
-            payload
+            let values: Vec<f32> = payload
                 .chunks_exact(4)
                 .map(|c| f32::from_le_bytes(c.try_into().unwrap()))
-                .collect()
+                .collect();
+            if let Some(i) = values.iter().position(|&v| !valid_risk(v)) {
+                return Err(bad_risk(file, HEADER_LEN + 4 * i, i, width, values[i], ""));
+            }
+            values
         }
         ENC_RUNS => decode_runs(payload, cells, file, width, height)?,
         other => {
@@ -304,13 +337,57 @@ pub fn parse(bytes: &[u8], file: &str, opts: &LoadOptions) -> Result<RiskGrid, F
     } else {
         None
     };
-    let r_min = opts.r_min.unwrap_or(file_r_min);
+    let r_min = match opts.r_min {
+        // Said to be the option's: the file has an r_min of its own, and a bare
+        // "r_min must be in (0, 1)" would send the user looking for a fault in it.
+        Some(o) if !valid_r_min(o) => {
+            return Err(FormatError::BadOption {
+                file: file.to_string(),
+                option: "r_min".into(),
+                detail: format!("{o} must be a number in (0, 1)"),
+            });
+        }
+        o => o.unwrap_or(file_r_min),
+    };
     RiskGrid::new(width, height, cell_size, r_min, values)
         .map(|g| g.with_geo(geo))
         .map_err(|e| FormatError::Grid {
             file: file.to_string(),
             error: e,
         })
+}
+
+/// `RiskGrid::new`'s rule for a risk-cost, checked here so that the error can name the byte
+/// and print the value as the f32 the file holds (the grid's error has it widened to f64,
+/// `-0.10000000149011612` for a stored `-0.1`).
+fn valid_risk(v: f32) -> bool {
+    (0.0..=1.0).contains(&v)
+}
+
+/// A risk-cost that fails [`valid_risk`]: stored at byte `at`, for the cell of row-major
+/// index `i` (the first of its run, for runs).
+fn bad_risk(file: &str, at: usize, i: usize, width: u32, v: f32, note: &str) -> FormatError {
+    let w = width as usize;
+    FormatError::BadValue {
+        file: file.to_string(),
+        at: Location::Byte(at),
+        field: format!("risk-cost at row {}, column {}", i / w, i % w),
+        value: v.to_string(),
+        detail: format!("must be a number in [0, 1]{note}"),
+    }
+}
+
+/// Bytes as `0x85 0x80`, for errors about bytes that do not make a value.
+fn hex(b: &[u8]) -> String {
+    b.iter()
+        .map(|x| format!("0x{x:02x}"))
+        .collect::<Vec<_>>()
+        .join(" ")
+}
+
+/// `RiskGrid::new`'s rule for `r_min`.
+fn valid_r_min(r: f64) -> bool {
+    r.is_finite() && r > 0.0 && r < 1.0
 }
 
 fn decode_runs(
@@ -320,11 +397,13 @@ fn decode_runs(
     width: u32,
     height: u32,
 ) -> Result<Vec<f32>, FormatError> {
-    let err = |at: usize, detail: String| FormatError::BadValue {
+    // Every malformed run is named by the byte it starts at and shown as what it holds: the
+    // count, or the raw bytes where they do not make one.
+    let err = |at: usize, field: &str, value: String, detail: String| FormatError::BadValue {
         file: file.to_string(),
         at: Location::Byte(HEADER_LEN + at),
-        field: "runs".into(),
-        value: String::new(),
+        field: field.into(),
+        value,
         detail,
     };
     // The runs are read and counted first and the cells allocated only when they add up:
@@ -339,7 +418,13 @@ fn decode_runs(
         let mut shift = 0;
         loop {
             let Some(&b) = p.get(i) else {
-                return Err(err(start, "run count runs past the payload".into()));
+                return Err(err(
+                    start,
+                    "run count",
+                    hex(&p[start..]),
+                    "runs past the end of the payload (its last byte has the continuation bit 0x80)"
+                        .into(),
+                ));
             };
             i += 1;
             count |= ((b & 0x7f) as u64) << shift;
@@ -348,26 +433,52 @@ fn decode_runs(
             }
             shift += 7;
             if shift > 28 {
-                return Err(err(start, "run count longer than 5 bytes".into()));
+                return Err(err(
+                    start,
+                    "run count",
+                    hex(&p[start..i]),
+                    "longer than the 5 bytes of a LEB128 u32".into(),
+                ));
             }
         }
         if count == 0 {
-            return Err(err(start, "run of zero cells".into()));
+            return Err(err(
+                start,
+                "run count",
+                "0".into(),
+                "a run covers at least 1 cell".into(),
+            ));
         }
         let Some(v) = p.get(i..i + 4) else {
-            return Err(err(i, "run value runs past the payload".into()));
+            return Err(err(
+                start,
+                "run",
+                hex(&p[start..]),
+                format!(
+                    "a run of {count} cells whose value has {} of its 4 bytes before the end of the payload",
+                    p.len() - i
+                ),
+            ));
         };
-        i += 4;
+        let v = f32::from_le_bytes(v.try_into().unwrap());
+        let first = total as usize;
         total += count;
         if total > cells as u64 {
             return Err(FormatError::WrongDimensions {
                 file: file.to_string(),
                 at: Location::Byte(HEADER_LEN + start),
                 field: "runs".into(),
-                detail: format!("more than the {width} x {height} = {cells} cells"),
+                detail: format!(
+                    "a run of {count} cells brings them to {total}, more than the {width} x {height} = {cells} cells"
+                ),
             });
         }
-        runs.push((count as usize, f32::from_le_bytes(v.try_into().unwrap())));
+        if !valid_risk(v) {
+            let note = format!(" (a run of {count} cells)");
+            return Err(bad_risk(file, HEADER_LEN + i, first, width, v, &note));
+        }
+        i += 4;
+        runs.push((count as usize, v));
     }
     if total != cells as u64 {
         return Err(FormatError::WrongDimensions {
@@ -429,7 +540,7 @@ mod tests {
         .unwrap_err();
         assert_eq!(
             e.to_string(),
-            "f.rpm: byte 81: wrong dimensions: runs: more than the 65536 x 32768 = 2147483648 cells"
+            "f.rpm: byte 81: wrong dimensions: runs: a run of 2 cells brings them to 2147483649, more than the 65536 x 32768 = 2147483648 cells"
         );
         let mut short = Vec::new();
         push_varint(&mut short, 3);
@@ -443,6 +554,57 @@ mod tests {
         short.extend_from_slice(&1.0f32.to_le_bytes());
         let g = parse(&runs_file(2, 2, &short), "f.rpm", &LoadOptions::default()).unwrap();
         assert_eq!(g.values(), &[0.5, 0.5, 0.5, 1.0]);
+    }
+
+    #[test]
+    fn malformed_runs_name_their_byte_and_value() {
+        let run = |count: u32, v: f32| {
+            let mut p = Vec::new();
+            push_varint(&mut p, count);
+            p.extend_from_slice(&v.to_le_bytes());
+            p
+        };
+        let parse = |p: &[u8]| {
+            parse(&runs_file(2, 2, p), "f.rpm", &LoadOptions::default())
+                .unwrap_err()
+                .to_string()
+        };
+        // Each after a good run of 1 cell (payload bytes 0..5): the bad run starts at byte 77.
+        let mut p = run(1, 0.5);
+        p.extend_from_slice(&[0x85, 0x80]);
+        assert_eq!(
+            parse(&p),
+            "f.rpm: byte 77: bad value \"0x85 0x80\" for run count: runs past the end of the \
+             payload (its last byte has the continuation bit 0x80)"
+        );
+        let mut p = run(1, 0.5);
+        p.extend_from_slice(&[0x80; 5]);
+        p.extend_from_slice(&0.5f32.to_le_bytes());
+        assert_eq!(
+            parse(&p),
+            "f.rpm: byte 77: bad value \"0x80 0x80 0x80 0x80 0x80\" for run count: longer than \
+             the 5 bytes of a LEB128 u32"
+        );
+        let mut p = run(1, 0.5);
+        p.extend_from_slice(&run(0, 0.5));
+        assert_eq!(
+            parse(&p),
+            "f.rpm: byte 77: bad value \"0\" for run count: a run covers at least 1 cell"
+        );
+        let mut p = run(1, 0.5);
+        p.extend_from_slice(&[3, 0x00, 0x00]);
+        assert_eq!(
+            parse(&p),
+            "f.rpm: byte 77: bad value \"0x03 0x00 0x00\" for run: a run of 3 cells whose value \
+             has 2 of its 4 bytes before the end of the payload"
+        );
+        let mut p = run(1, 0.5);
+        p.push(3);
+        assert_eq!(
+            parse(&p),
+            "f.rpm: byte 77: bad value \"0x03\" for run: a run of 3 cells whose value has 0 of \
+             its 4 bytes before the end of the payload"
+        );
     }
 
     #[test]
