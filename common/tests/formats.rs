@@ -41,6 +41,30 @@ fn msg<T: std::fmt::Debug>(r: Result<T, FormatError>) -> (FormatError, String) {
     (e, s)
 }
 
+// ---------------------------------------------------------------- all text formats
+
+#[test]
+fn text_files_with_a_byte_order_mark_load() {
+    // Editors on Windows save UTF-8 with a leading BOM (EF BB BF); it is not part of the
+    // first key.
+    let bom = |s: &str| [b"\xEF\xBB\xBF".as_slice(), s.as_bytes()].concat();
+    let g = movingai::parse_map(&bom(SMALL_MAP), "s.map", &opts()).unwrap();
+    let plain = movingai::parse_map(SMALL_MAP.as_bytes(), "s.map", &opts()).unwrap();
+    assert_eq!(g, plain);
+    let a = "ncols 2\nnrows 1\nxllcorner 3\nyllcorner 4\ncellsize 5\n0.25 -9999\n";
+    let g = asc::parse(&bom(a), "b.asc", &opts()).unwrap();
+    assert_eq!(g, asc::parse(a.as_bytes(), "b.asc", &opts()).unwrap());
+    assert_eq!((g.xll_corner, g.yll_corner), (3.0, 4.0));
+    assert_eq!(g.grid.risk(Cell::new(0, 0)), 0.25);
+    let s = movingai::parse_scen(&bom("version 1\n0 s.map 3 2 0 0 1 1 1\n"), "s.scen").unwrap();
+    assert_eq!(s.len(), 1);
+    let px = [b"P5\n2 1\n255\n".to_vec(), vec![255, 0]].concat();
+    let yaml = bom(&yaml_with("m.pgm", ""));
+    let m = nav2::parse(&yaml, "m.yaml", &opts(), move |_| Ok(px.clone())).unwrap();
+    assert_eq!(m.grid.values(), &[0.5, 1.0]);
+    assert_eq!(m.meta.origin, [1.0, 2.0, 0.0]);
+}
+
 // ---------------------------------------------------------------- Moving AI .map / .scen
 
 const SMALL_MAP: &str = "type octile\nheight 2\nwidth 3\nmap\n..@\nT.G\n";

@@ -167,8 +167,11 @@ pub(crate) mod text {
             .map(|(i, l)| (i + 1, l.strip_suffix('\r').unwrap_or(l)))
     }
 
-    /// Decodes bytes as UTF-8, naming the line of the first bad byte.
+    /// Decodes bytes as UTF-8, naming the line of the first bad byte. A leading byte-order
+    /// mark is dropped: editors on Windows write one, and kept it would glue itself to the
+    /// first key (`\u{feff}ncols`) and make a valid header look broken.
     pub fn utf8<'a>(bytes: &'a [u8], file: &str) -> Result<&'a str, FormatError> {
+        let bytes = bytes.strip_prefix(b"\xEF\xBB\xBF").unwrap_or(bytes);
         std::str::from_utf8(bytes).map_err(|e| {
             let ok = &bytes[..e.valid_up_to()];
             let line = ok.iter().filter(|&&b| b == b'\n').count() + 1;
@@ -227,6 +230,22 @@ mod tests {
         assert_eq!(
             report,
             "m.rpm: cell size must be a finite positive number of metres, got 0"
+        );
+    }
+
+    #[test]
+    fn utf8_drops_a_leading_byte_order_mark_only() {
+        assert_eq!(
+            text::utf8(b"\xEF\xBB\xBFncols 3\n", "f.asc").unwrap(),
+            "ncols 3\n"
+        );
+        // Only the first three bytes are a BOM; one later in the text is data.
+        assert_eq!(text::utf8(b"a\xEF\xBB\xBF", "f.asc").unwrap(), "a\u{feff}");
+        // The line of a bad byte is still counted from the file's start.
+        let e = text::utf8(b"\xEF\xBB\xBFok\n\xff", "f.map").unwrap_err();
+        assert_eq!(
+            e.to_string(),
+            "f.map: line 2: bad value \"byte 0xff\" for text: the file is not UTF-8 text"
         );
     }
 
