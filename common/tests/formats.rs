@@ -261,8 +261,8 @@ fn asc_header_variants() {
         0.01f32 as f64,
         "0 floored to r_min"
     );
-    // Values may wrap over lines; CRLF; NODATA default -9999; no corner keys.
-    let b = "ncols 3\r\nnrows 2\r\ncellsize 1\r\n0.1 0.2\r\n-9999 0.3\r\n0.4 0.5\r\n";
+    // CRLF; NODATA default -9999; no corner keys.
+    let b = "ncols 3\r\nnrows 2\r\ncellsize 1\r\n0.1 0.2 -9999\r\n0.3 0.4 0.5\r\n";
     let g = asc::parse(b.as_bytes(), "b.asc", &opts()).unwrap();
     assert!(g.grid.is_no_fly(Cell::new(2, 0)));
     assert_eq!(g.grid.risk(Cell::new(2, 1)), 0.5);
@@ -312,8 +312,12 @@ fn asc_malformed() {
             "a.asc: line 1: bad header: ncols: has no value",
         ),
         (
+            format!("{h}0.1 0.2\n"),
+            "a.asc: line 7: truncated file: row 1, column 0: 2 values, the header announces 2 x 2 = 4",
+        ),
+        (
             format!("{h}0.1 0.2\n0.3\n"),
-            "a.asc: line 8: truncated file: row 1, column 1: 3 values, the header announces 2 x 2 = 4",
+            "a.asc: line 7: wrong dimensions: row 1: 1 value, the header says ncols 2 (one row per line)",
         ),
         (
             format!("{h}0.1 0.2\n0.3 0.4\n0.5\n"),
@@ -340,6 +344,44 @@ fn asc_malformed() {
         let (_, got) = msg(asc::parse(text.as_bytes(), "a.asc", &opts()));
         assert_eq!(&got, want, "input {text:?}");
     }
+}
+
+#[test]
+fn asc_holds_one_row_per_line() {
+    let head = |ncols: u32, nrows: u32| {
+        format!("ncols {ncols}\nnrows {nrows}\nxllcorner 0\nyllcorner 0\ncellsize 1\n")
+    };
+    let line = |k: usize| vec!["0.5"; k].join(" ") + "\n";
+    let cases: Vec<(String, &str)> = vec![
+        // The right number of values under a transposed header: 4 lines of 5 are not
+        // 5 rows of 4.
+        (
+            head(4, 5) + &line(5).repeat(4),
+            "a.asc: line 6: wrong dimensions: row 0: 5 values, the header says ncols 4 (one row per line)",
+        ),
+        // Uneven lines that add up to 4 rows of 5.
+        (
+            head(5, 4) + &line(6) + &line(4) + &line(5) + &line(5),
+            "a.asc: line 6: wrong dimensions: row 0: 6 values, the header says ncols 5 (one row per line)",
+        ),
+        (
+            head(2, 2) + &line(2) + &line(3),
+            "a.asc: line 7: wrong dimensions: row 1: 3 values, the header says ncols 2 (one row per line)",
+        ),
+        // A row wrapped over two lines.
+        (
+            head(2, 2) + "0.1\n0.2\n0.3 0.4\n",
+            "a.asc: line 6: wrong dimensions: row 0: 1 value, the header says ncols 2 (one row per line)",
+        ),
+    ];
+    for (text, want) in &cases {
+        let (_, got) = msg(asc::parse(text.as_bytes(), "a.asc", &opts()));
+        assert_eq!(&got, want, "input {text:?}");
+    }
+    // Tabs, runs of spaces and blank lines between rows are fine.
+    let ok = head(3, 2) + "\n0.1\t0.2  0.3\n\n  0.4 0.5\t0.6 \n\n";
+    let g = asc::parse(ok.as_bytes(), "a.asc", &opts()).unwrap();
+    assert_eq!(g.grid.values(), &[0.1, 0.2, 0.3, 0.4, 0.5, 0.6]);
 }
 
 // ---------------------------------------------------------------- Nav2 YAML + PGM / PNG

@@ -2,8 +2,11 @@
 //!
 //! Header keys (any case, any order): `ncols`, `nrows`, `xllcorner` or `xllcenter`,
 //! `yllcorner` or `yllcenter`, `cellsize`, optional `NODATA_value` (default -9999). Then
-//! `nrows x ncols` values separated by any whitespace, the first row being the northern one
-//! (our row 0). Values are risk-costs in `[0, 1]`; NODATA is no-fly.
+//! `nrows` lines of `ncols` values each, separated by spaces or tabs, the first line being
+//! the northern row (our row 0). A row must not wrap over lines nor share one: ArcGIS and
+//! GDAL write one row per line, and a wrong line length is the only sign of a header that
+//! does not fit its data (4 lines of 5 values would read as 5 rows of 4). Blank lines are
+//! skipped. Values are risk-costs in `[0, 1]`; NODATA is no-fly.
 //!
 //! The lower-left coordinates are in the file's own projected CRS, which an `.asc` does not
 //! name, so they are kept as metadata ([`AscGrid::xll_corner`]) and the grid gets no WGS84
@@ -188,23 +191,40 @@ pub fn parse(bytes: &[u8], file: &str, opts: &LoadOptions) -> Result<AscGrid, Fo
         .unwrap_or((DEFAULT_NODATA, DEFAULT_NODATA.to_string()));
 
     let mut values: Vec<f32> = Vec::with_capacity(total as usize);
+    let mut rows = 0u32;
     let mut last_line = end;
     for (n, l) in all {
         last_line = n;
-        for tok in l.split_whitespace() {
-            let i = values.len() as u64;
-            if i >= total {
-                return Err(FormatError::WrongDimensions {
-                    file: file.to_string(),
-                    at: Location::Line(n),
-                    field: "nrows x ncols".into(),
-                    detail: format!(
-                        "more than the {nrows} x {ncols} = {total} values the header announces"
-                    ),
-                });
-            }
-            let (row, col) = (i / ncols as u64, i % ncols as u64);
-            let field = format!("row {row}, column {col}");
+        // One grid row per line, as ArcGIS and GDAL write them: a line of the wrong length
+        // is a broken file, and reading the values as one stream would load it as a
+        // scrambled grid without a word.
+        let got = l.split_whitespace().count();
+        if got == 0 {
+            continue;
+        }
+        if rows == nrows {
+            return Err(FormatError::WrongDimensions {
+                file: file.to_string(),
+                at: Location::Line(n),
+                field: "nrows x ncols".into(),
+                detail: format!(
+                    "more than the {nrows} x {ncols} = {total} values the header announces"
+                ),
+            });
+        }
+        if got != ncols as usize {
+            return Err(FormatError::WrongDimensions {
+                file: file.to_string(),
+                at: Location::Line(n),
+                field: format!("row {rows}"),
+                detail: format!(
+                    "{got} {}, the header says ncols {ncols} (one row per line)",
+                    if got == 1 { "value" } else { "values" }
+                ),
+            });
+        }
+        for (col, tok) in l.split_whitespace().enumerate() {
+            let field = format!("row {rows}, column {col}");
             if tok == nodata_text {
                 values.push(NO_FLY);
                 continue;
@@ -224,13 +244,13 @@ pub fn parse(bytes: &[u8], file: &str, opts: &LoadOptions) -> Result<AscGrid, Fo
                 });
             }
         }
+        rows += 1;
     }
-    if (values.len() as u64) < total {
-        let i = values.len() as u64;
+    if rows < nrows {
         return Err(FormatError::Truncated {
             file: file.to_string(),
             at: Location::Line(last_line),
-            field: format!("row {}, column {}", i / ncols as u64, i % ncols as u64),
+            field: format!("row {rows}, column 0"),
             detail: format!(
                 "{} values, the header announces {nrows} x {ncols} = {total}",
                 values.len()
