@@ -6,7 +6,8 @@
 //! the northern row (our row 0). A row must not wrap over lines nor share one: ArcGIS and
 //! GDAL write one row per line, and a wrong line length is the only sign of a header that
 //! does not fit its data (4 lines of 5 values would read as 5 rows of 4). Blank lines are
-//! skipped. Values are risk-costs in `[0, 1]`; NODATA is no-fly.
+//! skipped. Values are risk-costs in `[0, 1]`; exactly 1 and NODATA are no-fly, and a value
+//! below 1 stays flyable even where `f32` has no room for it below 1.
 //!
 //! The lower-left coordinates are in the file's own projected CRS, which an `.asc` does not
 //! name, so they are kept as metadata ([`AscGrid::xll_corner`]) and the grid gets no WGS84
@@ -21,6 +22,9 @@ use super::{FormatError, LoadOptions, Location};
 
 /// NODATA written by [`write`] and assumed when a file has no `NODATA_value`.
 pub const DEFAULT_NODATA: f64 = -9999.0;
+
+/// The highest flyable risk-cost an `f32` grid can hold: the largest `f32` below [`NO_FLY`].
+const MAX_FLYABLE: f32 = NO_FLY.next_down();
 
 /// A parsed `.asc`: the grid plus the header values it cannot hold.
 #[derive(Debug, Clone, PartialEq)]
@@ -232,8 +236,12 @@ pub fn parse(bytes: &[u8], file: &str, opts: &LoadOptions) -> Result<AscGrid, Fo
             let x: f64 = number(tok, file, n, &field, "a risk-cost in [0, 1] or NODATA")?;
             if x == nodata {
                 values.push(NO_FLY);
-            } else if x.is_finite() && (0.0..=1.0).contains(&x) {
-                values.push(x as f32);
+            } else if (0.0..1.0).contains(&x) {
+                // Decided in f64: a value just below 1 (0.99999999) rounds to 1.0 in f32,
+                // the no-fly mark, and would turn a flyable cell into an obstacle.
+                values.push((x as f32).min(MAX_FLYABLE));
+            } else if x == 1.0 {
+                values.push(NO_FLY);
             } else {
                 return Err(FormatError::BadValue {
                     file: file.to_string(),
@@ -316,5 +324,16 @@ mod tests {
         assert!(g.grid.is_no_fly(Cell::new(1, 1)));
         // Row 0 is north: its centre has the larger world y.
         assert!(g.grid.cell_center(Cell::new(0, 0)).y_m > g.grid.cell_center(Cell::new(0, 1)).y_m);
+    }
+
+    #[test]
+    fn a_value_below_one_stays_flyable() {
+        // 0.99999999 rounds to 1.0 in f32; 0.99999997 to the largest f32 below 1.
+        let a = "ncols 4\nnrows 1\nxllcorner 0\nyllcorner 0\ncellsize 1\n0.99999999 0.99999997 0.9999999999999999 1\n";
+        let g = parse(a.as_bytes(), "t.asc", &LoadOptions::default()).unwrap();
+        let below_one = 0.99999994f32;
+        assert_eq!(MAX_FLYABLE, below_one);
+        assert_eq!(g.grid.values(), &[below_one, below_one, below_one, NO_FLY]);
+        assert_eq!(g.grid.no_fly_count(), 1);
     }
 }
