@@ -261,9 +261,11 @@ fn asc_header_variants() {
         0.01f32 as f64,
         "0 floored to r_min"
     );
-    // CRLF; NODATA default -9999; no corner keys.
-    let b = "ncols 3\r\nnrows 2\r\ncellsize 1\r\n0.1 0.2 -9999\r\n0.3 0.4 0.5\r\n";
+    // CRLF; NODATA default -9999.
+    let b = "ncols 3\r\nnrows 2\r\nxllcorner -4\r\nyllcorner 0\r\ncellsize 1\r\n\
+             0.1 0.2 -9999\r\n0.3 0.4 0.5\r\n";
     let g = asc::parse(b.as_bytes(), "b.asc", &opts()).unwrap();
+    assert_eq!((g.xll_corner, g.yll_corner), (-4.0, 0.0));
     assert!(g.grid.is_no_fly(Cell::new(2, 0)));
     assert_eq!(g.grid.risk(Cell::new(2, 1)), 0.5);
     // r_min option.
@@ -284,8 +286,16 @@ fn asc_malformed() {
             "a.asc: line 2: bad header: ncols: missing",
         ),
         (
-            "ncols 2\nnrows 2\n0.1 0.1\n0.1 0.1\n".into(),
-            "a.asc: line 2: bad header: cellsize: missing",
+            "ncols 2\nnrows 2\nxllcorner 0\nyllcorner 0\n0.1 0.1\n0.1 0.1\n".into(),
+            "a.asc: line 4: bad header: cellsize: missing",
+        ),
+        (
+            "ncols 2\nnrows 2\nyllcorner 0\ncellsize 5\n0.1 0.1\n0.1 0.1\n".into(),
+            "a.asc: line 4: bad header: xllcorner: missing (or xllcenter)",
+        ),
+        (
+            "ncols 2\nnrows 2\nxllcenter 0\ncellsize 5\n0.1 0.1\n0.1 0.1\n".into(),
+            "a.asc: line 4: bad header: yllcorner: missing (or yllcenter)",
         ),
         (
             "ncols 2\nncols 2\n".into(),

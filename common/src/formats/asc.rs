@@ -1,7 +1,8 @@
 //! ESRI ASCII grids (`.asc`) of risk-costs.
 //!
 //! Header keys (any case, any order): `ncols`, `nrows`, `xllcorner` or `xllcenter`,
-//! `yllcorner` or `yllcenter`, `cellsize`, optional `NODATA_value` (default -9999). Then
+//! `yllcorner` or `yllcenter`, `cellsize`, all required as the ESRI format has them, and an
+//! optional `NODATA_value` (default -9999). Then
 //! `nrows` lines of `ncols` values each, separated by spaces or tabs, the first line being
 //! the northern row (our row 0). A row must not wrap over lines nor share one: ArcGIS and
 //! GDAL write one row per line, and a wrong line length is the only sign of a header that
@@ -174,6 +175,14 @@ pub fn parse(bytes: &[u8], file: &str, opts: &LoadOptions) -> Result<AscGrid, Fo
     let (nrows, _) = h
         .nrows
         .ok_or_else(|| bad_header(end, "nrows", "missing".into()))?;
+    // The ESRI format requires the lower-left corner: a missing one is a broken file, not
+    // a map at the CRS origin.
+    let (xll, x_center) = h
+        .xll
+        .ok_or_else(|| bad_header(end, "xllcorner", "missing (or xllcenter)".into()))?;
+    let (yll, y_center) = h
+        .yll
+        .ok_or_else(|| bad_header(end, "yllcorner", "missing (or yllcenter)".into()))?;
     let cellsize = h
         .cellsize
         .ok_or_else(|| bad_header(end, "cellsize", "missing".into()))?;
@@ -185,11 +194,7 @@ pub fn parse(bytes: &[u8], file: &str, opts: &LoadOptions) -> Result<AscGrid, Fo
             format!("{ncols} x {nrows} is too large"),
         ));
     }
-    let corner = |v: Option<(f64, bool)>| match v {
-        Some((x, true)) => x - 0.5 * cellsize,
-        Some((x, false)) => x,
-        None => 0.0,
-    };
+    let corner = |v: f64, center: bool| if center { v - 0.5 * cellsize } else { v };
     let (nodata, nodata_text) = h
         .nodata
         .unwrap_or((DEFAULT_NODATA, DEFAULT_NODATA.to_string()));
@@ -273,8 +278,8 @@ pub fn parse(bytes: &[u8], file: &str, opts: &LoadOptions) -> Result<AscGrid, Fo
         })?;
     Ok(AscGrid {
         grid,
-        xll_corner: corner(h.xll),
-        yll_corner: corner(h.yll),
+        xll_corner: corner(xll, x_center),
+        yll_corner: corner(yll, y_center),
         nodata,
     })
 }
