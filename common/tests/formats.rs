@@ -65,6 +65,25 @@ fn text_files_with_a_byte_order_mark_load() {
     assert_eq!(m.meta.origin, [1.0, 2.0, 0.0]);
 }
 
+#[test]
+fn a_short_file_announcing_a_huge_grid_fails_without_reserving_it() {
+    // 65536 x 32768 cells would be 8 GiB of f32; the readers reserve no more than the file
+    // can hold, so these few bytes fail with an error instead of aborting under a memory
+    // limit (checked with `ulimit -v 4000000`).
+    let m = "type octile\nheight 32768\nwidth 65536\nmap\n..\n";
+    let (_, got) = msg(movingai::parse_map(m.as_bytes(), "h.map", &opts()));
+    assert_eq!(
+        got,
+        "h.map: line 5: wrong dimensions: row 0: 2 characters, the header says width 65536"
+    );
+    let a = "ncols 65536\nnrows 32768\nxllcorner 0\nyllcorner 0\ncellsize 1\n";
+    let (_, got) = msg(asc::parse(a.as_bytes(), "h.asc", &opts()));
+    assert_eq!(
+        got,
+        "h.asc: line 5: truncated file: row 0, column 0: 0 values, the header announces 32768 x 65536 = 2147483648"
+    );
+}
+
 // ---------------------------------------------------------------- Moving AI .map / .scen
 
 const SMALL_MAP: &str = "type octile\nheight 2\nwidth 3\nmap\n..@\nT.G\n";

@@ -199,7 +199,8 @@ pub fn parse(bytes: &[u8], file: &str, opts: &LoadOptions) -> Result<AscGrid, Fo
         .nodata
         .unwrap_or((DEFAULT_NODATA, DEFAULT_NODATA.to_string()));
 
-    let mut values: Vec<f32> = Vec::with_capacity(total as usize);
+    // A value takes at least two bytes of the file: itself and a separator.
+    let mut values: Vec<f32> = text::reserve(total, s.len(), 2);
     let mut rows = 0u32;
     let mut last_line = end;
     for (n, l) in all {

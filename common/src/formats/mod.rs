@@ -185,6 +185,15 @@ pub(crate) mod text {
         })
     }
 
+    /// An empty vector for `announced` items of a file of `len` bytes in which every item
+    /// takes at least `min_bytes` bytes. The header's count alone is not trusted: a few bytes
+    /// announcing billions of cells would otherwise reserve gigabytes (and abort under a
+    /// memory limit) before the data proves the file short.
+    pub fn reserve<T>(announced: u64, len: usize, min_bytes: usize) -> Vec<T> {
+        let fits = len / min_bytes.max(1) + 1;
+        Vec::with_capacity(usize::try_from(announced).map_or(fits, |a| a.min(fits)))
+    }
+
     /// Parses a number, naming the field on failure.
     pub fn number<T: std::str::FromStr>(
         s: &str,
@@ -247,6 +256,18 @@ mod tests {
             e.to_string(),
             "f.map: line 2: bad value \"byte 0xff\" for text: the file is not UTF-8 text"
         );
+    }
+
+    #[test]
+    fn reserve_is_capped_by_what_the_file_can_hold() {
+        // 40 bytes announcing 65536 x 32768 cells: 8 GiB of f32 if the header were trusted.
+        let v: Vec<f32> = text::reserve(65536 * 32768, 40, 2);
+        assert!(v.capacity() <= 21, "capacity {}", v.capacity());
+        let v: Vec<f32> = text::reserve(65536 * 32768, 40, 1);
+        assert!(v.capacity() <= 41, "capacity {}", v.capacity());
+        // A file long enough for its announced cells gets them all at once.
+        let v: Vec<f32> = text::reserve(6, 100, 2);
+        assert!(v.capacity() >= 6, "capacity {}", v.capacity());
     }
 
     #[test]

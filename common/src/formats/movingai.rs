@@ -130,7 +130,8 @@ pub fn parse_map(bytes: &[u8], file: &str, opts: &LoadOptions) -> Result<RiskGri
     }
 
     let total_lines = s.split('\n').count();
-    let mut values = Vec::with_capacity(cells as usize);
+    // A cell takes at least one byte of the file.
+    let mut values = text::reserve(cells, s.len(), 1);
     let mut rows = 0u32;
     let mut last = map_line;
     for (n, l) in it {
