@@ -142,6 +142,18 @@ fn movingai_map_malformed() {
             "m.map: line 3: bad header: height: repeated",
         ),
         (
+            "type\nheight 2\nwidth 3\nmap\n...\n...\n",
+            "m.map: line 1: bad header: type: has no value",
+        ),
+        (
+            "type octile\nHeight\nwidth 3\nmap\n...\n...\n",
+            "m.map: line 2: bad header: height: has no value",
+        ),
+        (
+            "type octile\nheight 2\nwidth \nmap\n...\n...\n",
+            "m.map: line 3: bad header: width: has no value",
+        ),
+        (
             "type octile\nheight 2\nwidth 3\nsize 4\nmap\n",
             "m.map: line 4: bad header: size: unexpected line \"size 4\": expected `type octile`, `height H`, `width W` or `map`",
         ),

@@ -95,6 +95,10 @@ pub fn parse_map(bytes: &[u8], file: &str, opts: &LoadOptions) -> Result<RiskGri
                     return Err(bad_header(n, &key, "repeated".into()));
                 }
             }
+            // A known key alone is a value left out, not a stray line.
+            ("type" | "height" | "width", None) => {
+                return Err(bad_header(n, &key, "has no value".into()));
+            }
             _ => {
                 return Err(bad_header(
                     n,
