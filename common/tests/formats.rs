@@ -41,6 +41,49 @@ fn msg<T: std::fmt::Debug>(r: Result<T, FormatError>) -> (FormatError, String) {
     (e, s)
 }
 
+// ---------------------------------------------------------------- all text formats
+
+#[test]
+fn text_files_with_a_byte_order_mark_load() {
+    // Editors on Windows save UTF-8 with a leading BOM (EF BB BF); it is not part of the
+    // first key.
+    let bom = |s: &str| [b"\xEF\xBB\xBF".as_slice(), s.as_bytes()].concat();
+    let g = movingai::parse_map(&bom(SMALL_MAP), "s.map", &opts()).unwrap();
+    let plain = movingai::parse_map(SMALL_MAP.as_bytes(), "s.map", &opts()).unwrap();
+    assert_eq!(g, plain);
+    let a = "ncols 2\nnrows 1\nxllcorner 3\nyllcorner 4\ncellsize 5\n0.25 -9999\n";
+    let g = asc::parse(&bom(a), "b.asc", &opts()).unwrap();
+    assert_eq!(g, asc::parse(a.as_bytes(), "b.asc", &opts()).unwrap());
+    assert_eq!((g.xll_corner, g.yll_corner), (3.0, 4.0));
+    assert_eq!(g.grid.risk(Cell::new(0, 0)), 0.25);
+    let s = movingai::parse_scen(&bom("version 1\n0 s.map 3 2 0 0 1 1 1\n"), "s.scen").unwrap();
+    assert_eq!(s.len(), 1);
+    let px = [b"P5\n2 1\n255\n".to_vec(), vec![255, 0]].concat();
+    let yaml = bom(&yaml_with("m.pgm", ""));
+    let m = nav2::parse(&yaml, "m.yaml", &opts(), move |_| Ok(px.clone())).unwrap();
+    assert_eq!(m.grid.values(), &[0.5, 1.0]);
+    assert_eq!(m.meta.origin, [1.0, 2.0, 0.0]);
+}
+
+#[test]
+fn a_short_file_announcing_a_huge_grid_fails_without_reserving_it() {
+    // 65536 x 32768 cells would be 8 GiB of f32; the readers reserve no more than the file
+    // can hold, so these few bytes fail with an error instead of aborting under a memory
+    // limit (checked with `ulimit -v 4000000`).
+    let m = "type octile\nheight 32768\nwidth 65536\nmap\n..\n";
+    let (_, got) = msg(movingai::parse_map(m.as_bytes(), "h.map", &opts()));
+    assert_eq!(
+        got,
+        "h.map: line 5: wrong dimensions: row 0: 2 characters, the header says width 65536"
+    );
+    let a = "ncols 65536\nnrows 32768\nxllcorner 0\nyllcorner 0\ncellsize 1\n";
+    let (_, got) = msg(asc::parse(a.as_bytes(), "h.asc", &opts()));
+    assert_eq!(
+        got,
+        "h.asc: line 5: truncated file: row 0, column 0: 0 values, the header announces 32768 x 65536 = 2147483648"
+    );
+}
+
 // ---------------------------------------------------------------- Moving AI .map / .scen
 
 const SMALL_MAP: &str = "type octile\nheight 2\nwidth 3\nmap\n..@\nT.G\n";
@@ -97,6 +140,18 @@ fn movingai_map_malformed() {
         (
             "type octile\nheight 2\nheight 2\nwidth 3\nmap\n",
             "m.map: line 3: bad header: height: repeated",
+        ),
+        (
+            "type\nheight 2\nwidth 3\nmap\n...\n...\n",
+            "m.map: line 1: bad header: type: has no value",
+        ),
+        (
+            "type octile\nHeight\nwidth 3\nmap\n...\n...\n",
+            "m.map: line 2: bad header: height: has no value",
+        ),
+        (
+            "type octile\nheight 2\nwidth \nmap\n...\n...\n",
+            "m.map: line 3: bad header: width: has no value",
         ),
         (
             "type octile\nheight 2\nwidth 3\nsize 4\nmap\n",
@@ -237,9 +292,11 @@ fn asc_header_variants() {
         0.01f32 as f64,
         "0 floored to r_min"
     );
-    // Values may wrap over lines; CRLF; NODATA default -9999; no corner keys.
-    let b = "ncols 3\r\nnrows 2\r\ncellsize 1\r\n0.1 0.2\r\n-9999 0.3\r\n0.4 0.5\r\n";
+    // CRLF; NODATA default -9999.
+    let b = "ncols 3\r\nnrows 2\r\nxllcorner -4\r\nyllcorner 0\r\ncellsize 1\r\n\
+             0.1 0.2 -9999\r\n0.3 0.4 0.5\r\n";
     let g = asc::parse(b.as_bytes(), "b.asc", &opts()).unwrap();
+    assert_eq!((g.xll_corner, g.yll_corner), (-4.0, 0.0));
     assert!(g.grid.is_no_fly(Cell::new(2, 0)));
     assert_eq!(g.grid.risk(Cell::new(2, 1)), 0.5);
     // r_min option.
@@ -260,8 +317,16 @@ fn asc_malformed() {
             "a.asc: line 2: bad header: ncols: missing",
         ),
         (
-            "ncols 2\nnrows 2\n0.1 0.1\n0.1 0.1\n".into(),
-            "a.asc: line 2: bad header: cellsize: missing",
+            "ncols 2\nnrows 2\nxllcorner 0\nyllcorner 0\n0.1 0.1\n0.1 0.1\n".into(),
+            "a.asc: line 4: bad header: cellsize: missing",
+        ),
+        (
+            "ncols 2\nnrows 2\nyllcorner 0\ncellsize 5\n0.1 0.1\n0.1 0.1\n".into(),
+            "a.asc: line 4: bad header: xllcorner: missing (or xllcenter)",
+        ),
+        (
+            "ncols 2\nnrows 2\nxllcenter 0\ncellsize 5\n0.1 0.1\n0.1 0.1\n".into(),
+            "a.asc: line 4: bad header: yllcorner: missing (or yllcenter)",
         ),
         (
             "ncols 2\nncols 2\n".into(),
@@ -288,8 +353,12 @@ fn asc_malformed() {
             "a.asc: line 1: bad header: ncols: has no value",
         ),
         (
+            format!("{h}0.1 0.2\n"),
+            "a.asc: line 7: truncated file: row 1, column 0: 2 values, the header announces 2 x 2 = 4",
+        ),
+        (
             format!("{h}0.1 0.2\n0.3\n"),
-            "a.asc: line 8: truncated file: row 1, column 1: 3 values, the header announces 2 x 2 = 4",
+            "a.asc: line 7: wrong dimensions: row 1: 1 value, the header says ncols 2 (one row per line)",
         ),
         (
             format!("{h}0.1 0.2\n0.3 0.4\n0.5\n"),
@@ -316,6 +385,44 @@ fn asc_malformed() {
         let (_, got) = msg(asc::parse(text.as_bytes(), "a.asc", &opts()));
         assert_eq!(&got, want, "input {text:?}");
     }
+}
+
+#[test]
+fn asc_holds_one_row_per_line() {
+    let head = |ncols: u32, nrows: u32| {
+        format!("ncols {ncols}\nnrows {nrows}\nxllcorner 0\nyllcorner 0\ncellsize 1\n")
+    };
+    let line = |k: usize| vec!["0.5"; k].join(" ") + "\n";
+    let cases: Vec<(String, &str)> = vec![
+        // The right number of values under a transposed header: 4 lines of 5 are not
+        // 5 rows of 4.
+        (
+            head(4, 5) + &line(5).repeat(4),
+            "a.asc: line 6: wrong dimensions: row 0: 5 values, the header says ncols 4 (one row per line)",
+        ),
+        // Uneven lines that add up to 4 rows of 5.
+        (
+            head(5, 4) + &line(6) + &line(4) + &line(5) + &line(5),
+            "a.asc: line 6: wrong dimensions: row 0: 6 values, the header says ncols 5 (one row per line)",
+        ),
+        (
+            head(2, 2) + &line(2) + &line(3),
+            "a.asc: line 7: wrong dimensions: row 1: 3 values, the header says ncols 2 (one row per line)",
+        ),
+        // A row wrapped over two lines.
+        (
+            head(2, 2) + "0.1\n0.2\n0.3 0.4\n",
+            "a.asc: line 6: wrong dimensions: row 0: 1 value, the header says ncols 2 (one row per line)",
+        ),
+    ];
+    for (text, want) in &cases {
+        let (_, got) = msg(asc::parse(text.as_bytes(), "a.asc", &opts()));
+        assert_eq!(&got, want, "input {text:?}");
+    }
+    // Tabs, runs of spaces and blank lines between rows are fine.
+    let ok = head(3, 2) + "\n0.1\t0.2  0.3\n\n  0.4 0.5\t0.6 \n\n";
+    let g = asc::parse(ok.as_bytes(), "a.asc", &opts()).unwrap();
+    assert_eq!(g.grid.values(), &[0.1, 0.2, 0.3, 0.4, 0.5, 0.6]);
 }
 
 // ---------------------------------------------------------------- Nav2 YAML + PGM / PNG

@@ -1,9 +1,14 @@
 //! ESRI ASCII grids (`.asc`) of risk-costs.
 //!
 //! Header keys (any case, any order): `ncols`, `nrows`, `xllcorner` or `xllcenter`,
-//! `yllcorner` or `yllcenter`, `cellsize`, optional `NODATA_value` (default -9999). Then
-//! `nrows x ncols` values separated by any whitespace, the first row being the northern one
-//! (our row 0). Values are risk-costs in `[0, 1]`; NODATA is no-fly.
+//! `yllcorner` or `yllcenter`, `cellsize`, all required as the ESRI format has them, and an
+//! optional `NODATA_value` (default -9999). Then
+//! `nrows` lines of `ncols` values each, separated by spaces or tabs, the first line being
+//! the northern row (our row 0). A row must not wrap over lines nor share one: ArcGIS and
+//! GDAL write one row per line, and a wrong line length is the only sign of a header that
+//! does not fit its data (4 lines of 5 values would read as 5 rows of 4). Blank lines are
+//! skipped. Values are risk-costs in `[0, 1]`; exactly 1 and NODATA are no-fly, and a value
+//! below 1 stays flyable even where `f32` has no room for it below 1.
 //!
 //! The lower-left coordinates are in the file's own projected CRS, which an `.asc` does not
 //! name, so they are kept as metadata ([`AscGrid::xll_corner`]) and the grid gets no WGS84
@@ -18,6 +23,9 @@ use super::{FormatError, LoadOptions, Location};
 
 /// NODATA written by [`write`] and assumed when a file has no `NODATA_value`.
 pub const DEFAULT_NODATA: f64 = -9999.0;
+
+/// The highest flyable risk-cost an `f32` grid can hold: the largest `f32` below [`NO_FLY`].
+const MAX_FLYABLE: f32 = NO_FLY.next_down();
 
 /// A parsed `.asc`: the grid plus the header values it cannot hold.
 #[derive(Debug, Clone, PartialEq)]
@@ -167,6 +175,14 @@ pub fn parse(bytes: &[u8], file: &str, opts: &LoadOptions) -> Result<AscGrid, Fo
     let (nrows, _) = h
         .nrows
         .ok_or_else(|| bad_header(end, "nrows", "missing".into()))?;
+    // The ESRI format requires the lower-left corner: a missing one is a broken file, not
+    // a map at the CRS origin.
+    let (xll, x_center) = h
+        .xll
+        .ok_or_else(|| bad_header(end, "xllcorner", "missing (or xllcenter)".into()))?;
+    let (yll, y_center) = h
+        .yll
+        .ok_or_else(|| bad_header(end, "yllcorner", "missing (or yllcenter)".into()))?;
     let cellsize = h
         .cellsize
         .ok_or_else(|| bad_header(end, "cellsize", "missing".into()))?;
@@ -178,33 +194,47 @@ pub fn parse(bytes: &[u8], file: &str, opts: &LoadOptions) -> Result<AscGrid, Fo
             format!("{ncols} x {nrows} is too large"),
         ));
     }
-    let corner = |v: Option<(f64, bool)>| match v {
-        Some((x, true)) => x - 0.5 * cellsize,
-        Some((x, false)) => x,
-        None => 0.0,
-    };
+    let corner = |v: f64, center: bool| if center { v - 0.5 * cellsize } else { v };
     let (nodata, nodata_text) = h
         .nodata
         .unwrap_or((DEFAULT_NODATA, DEFAULT_NODATA.to_string()));
 
-    let mut values: Vec<f32> = Vec::with_capacity(total as usize);
+    // A value takes at least two bytes of the file: itself and a separator.
+    let mut values: Vec<f32> = text::reserve(total, s.len(), 2);
+    let mut rows = 0u32;
     let mut last_line = end;
     for (n, l) in all {
         last_line = n;
-        for tok in l.split_whitespace() {
-            let i = values.len() as u64;
-            if i >= total {
-                return Err(FormatError::WrongDimensions {
-                    file: file.to_string(),
-                    at: Location::Line(n),
-                    field: "nrows x ncols".into(),
-                    detail: format!(
-                        "more than the {nrows} x {ncols} = {total} values the header announces"
-                    ),
-                });
-            }
-            let (row, col) = (i / ncols as u64, i % ncols as u64);
-            let field = format!("row {row}, column {col}");
+        // One grid row per line, as ArcGIS and GDAL write them: a line of the wrong length
+        // is a broken file, and reading the values as one stream would load it as a
+        // scrambled grid without a word.
+        let got = l.split_whitespace().count();
+        if got == 0 {
+            continue;
+        }
+        if rows == nrows {
+            return Err(FormatError::WrongDimensions {
+                file: file.to_string(),
+                at: Location::Line(n),
+                field: "nrows x ncols".into(),
+                detail: format!(
+                    "more than the {nrows} x {ncols} = {total} values the header announces"
+                ),
+            });
+        }
+        if got != ncols as usize {
+            return Err(FormatError::WrongDimensions {
+                file: file.to_string(),
+                at: Location::Line(n),
+                field: format!("row {rows}"),
+                detail: format!(
+                    "{got} {}, the header says ncols {ncols} (one row per line)",
+                    if got == 1 { "value" } else { "values" }
+                ),
+            });
+        }
+        for (col, tok) in l.split_whitespace().enumerate() {
+            let field = format!("row {rows}, column {col}");
             if tok == nodata_text {
                 values.push(NO_FLY);
                 continue;
@@ -212,8 +242,12 @@ pub fn parse(bytes: &[u8], file: &str, opts: &LoadOptions) -> Result<AscGrid, Fo
             let x: f64 = number(tok, file, n, &field, "a risk-cost in [0, 1] or NODATA")?;
             if x == nodata {
                 values.push(NO_FLY);
-            } else if x.is_finite() && (0.0..=1.0).contains(&x) {
-                values.push(x as f32);
+            } else if (0.0..1.0).contains(&x) {
+                // Decided in f64: a value just below 1 (0.99999999) rounds to 1.0 in f32,
+                // the no-fly mark, and would turn a flyable cell into an obstacle.
+                values.push((x as f32).min(MAX_FLYABLE));
+            } else if x == 1.0 {
+                values.push(NO_FLY);
             } else {
                 return Err(FormatError::BadValue {
                     file: file.to_string(),
@@ -224,13 +258,13 @@ pub fn parse(bytes: &[u8], file: &str, opts: &LoadOptions) -> Result<AscGrid, Fo
                 });
             }
         }
+        rows += 1;
     }
-    if (values.len() as u64) < total {
-        let i = values.len() as u64;
+    if rows < nrows {
         return Err(FormatError::Truncated {
             file: file.to_string(),
             at: Location::Line(last_line),
-            field: format!("row {}, column {}", i / ncols as u64, i % ncols as u64),
+            field: format!("row {rows}, column 0"),
             detail: format!(
                 "{} values, the header announces {nrows} x {ncols} = {total}",
                 values.len()
@@ -245,8 +279,8 @@ pub fn parse(bytes: &[u8], file: &str, opts: &LoadOptions) -> Result<AscGrid, Fo
         })?;
     Ok(AscGrid {
         grid,
-        xll_corner: corner(h.xll),
-        yll_corner: corner(h.yll),
+        xll_corner: corner(xll, x_center),
+        yll_corner: corner(yll, y_center),
         nodata,
     })
 }
@@ -296,5 +330,16 @@ mod tests {
         assert!(g.grid.is_no_fly(Cell::new(1, 1)));
         // Row 0 is north: its centre has the larger world y.
         assert!(g.grid.cell_center(Cell::new(0, 0)).y_m > g.grid.cell_center(Cell::new(0, 1)).y_m);
+    }
+
+    #[test]
+    fn a_value_below_one_stays_flyable() {
+        // 0.99999999 rounds to 1.0 in f32; 0.99999997 to the largest f32 below 1.
+        let a = "ncols 4\nnrows 1\nxllcorner 0\nyllcorner 0\ncellsize 1\n0.99999999 0.99999997 0.9999999999999999 1\n";
+        let g = parse(a.as_bytes(), "t.asc", &LoadOptions::default()).unwrap();
+        let below_one = 0.99999994f32;
+        assert_eq!(MAX_FLYABLE, below_one);
+        assert_eq!(g.grid.values(), &[below_one, below_one, below_one, NO_FLY]);
+        assert_eq!(g.grid.no_fly_count(), 1);
     }
 }

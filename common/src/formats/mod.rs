@@ -167,8 +167,11 @@ pub(crate) mod text {
             .map(|(i, l)| (i + 1, l.strip_suffix('\r').unwrap_or(l)))
     }
 
-    /// Decodes bytes as UTF-8, naming the line of the first bad byte.
+    /// Decodes bytes as UTF-8, naming the line of the first bad byte. A leading byte-order
+    /// mark is dropped: editors on Windows write one, and kept it would glue itself to the
+    /// first key (`\u{feff}ncols`) and make a valid header look broken.
     pub fn utf8<'a>(bytes: &'a [u8], file: &str) -> Result<&'a str, FormatError> {
+        let bytes = bytes.strip_prefix(b"\xEF\xBB\xBF").unwrap_or(bytes);
         std::str::from_utf8(bytes).map_err(|e| {
             let ok = &bytes[..e.valid_up_to()];
             let line = ok.iter().filter(|&&b| b == b'\n').count() + 1;
@@ -180,6 +183,15 @@ pub(crate) mod text {
                 detail: "the file is not UTF-8 text".into(),
             }
         })
+    }
+
+    /// An empty vector for `announced` items of a file of `len` bytes in which every item
+    /// takes at least `min_bytes` bytes. The header's count alone is not trusted: a few bytes
+    /// announcing billions of cells would otherwise reserve gigabytes (and abort under a
+    /// memory limit) before the data proves the file short.
+    pub fn reserve<T>(announced: u64, len: usize, min_bytes: usize) -> Vec<T> {
+        let fits = len / min_bytes.max(1) + 1;
+        Vec::with_capacity(usize::try_from(announced).map_or(fits, |a| a.min(fits)))
     }
 
     /// Parses a number, naming the field on failure.
@@ -228,6 +240,34 @@ mod tests {
             report,
             "m.rpm: cell size must be a finite positive number of metres, got 0"
         );
+    }
+
+    #[test]
+    fn utf8_drops_a_leading_byte_order_mark_only() {
+        assert_eq!(
+            text::utf8(b"\xEF\xBB\xBFncols 3\n", "f.asc").unwrap(),
+            "ncols 3\n"
+        );
+        // Only the first three bytes are a BOM; one later in the text is data.
+        assert_eq!(text::utf8(b"a\xEF\xBB\xBF", "f.asc").unwrap(), "a\u{feff}");
+        // The line of a bad byte is still counted from the file's start.
+        let e = text::utf8(b"\xEF\xBB\xBFok\n\xff", "f.map").unwrap_err();
+        assert_eq!(
+            e.to_string(),
+            "f.map: line 2: bad value \"byte 0xff\" for text: the file is not UTF-8 text"
+        );
+    }
+
+    #[test]
+    fn reserve_is_capped_by_what_the_file_can_hold() {
+        // 40 bytes announcing 65536 x 32768 cells: 8 GiB of f32 if the header were trusted.
+        let v: Vec<f32> = text::reserve(65536 * 32768, 40, 2);
+        assert!(v.capacity() <= 21, "capacity {}", v.capacity());
+        let v: Vec<f32> = text::reserve(65536 * 32768, 40, 1);
+        assert!(v.capacity() <= 41, "capacity {}", v.capacity());
+        // A file long enough for its announced cells gets them all at once.
+        let v: Vec<f32> = text::reserve(6, 100, 2);
+        assert!(v.capacity() >= 6, "capacity {}", v.capacity());
     }
 
     #[test]

@@ -95,6 +95,10 @@ pub fn parse_map(bytes: &[u8], file: &str, opts: &LoadOptions) -> Result<RiskGri
                     return Err(bad_header(n, &key, "repeated".into()));
                 }
             }
+            // A known key alone is a value left out, not a stray line.
+            ("type" | "height" | "width", None) => {
+                return Err(bad_header(n, &key, "has no value".into()));
+            }
             _ => {
                 return Err(bad_header(
                     n,
@@ -130,7 +134,8 @@ pub fn parse_map(bytes: &[u8], file: &str, opts: &LoadOptions) -> Result<RiskGri
     }
 
     let total_lines = s.split('\n').count();
-    let mut values = Vec::with_capacity(cells as usize);
+    // A cell takes at least one byte of the file.
+    let mut values = text::reserve(cells, s.len(), 1);
     let mut rows = 0u32;
     let mut last = map_line;
     for (n, l) in it {
