@@ -197,7 +197,7 @@ fn movingai_map_malformed() {
         ),
         "{e}"
     );
-    for bad in [0.0, 1.0, -0.5, f64::NAN] {
+    for bad in [0.0, 1.0, 0.999_999_99, -0.5, f64::NAN] {
         let o = LoadOptions {
             uniform_risk: bad,
             ..opts()
@@ -939,6 +939,17 @@ fn rpm_bad_cell_size_and_r_min_name_their_byte() {
             s,
             format!(
                 "t.rpm: byte 20: bad value \"{want}\" for cell size: must be a finite positive number of metres"
+            )
+        );
+    }
+    for (v, want) in [(1e308f64, "1e308"), (1e-300, "1e-300")] {
+        let mut b = good.clone();
+        b[20..28].copy_from_slice(&v.to_le_bytes());
+        let s = msg(rpm::parse(&seal(b), "t.rpm", &opts())).1;
+        assert_eq!(
+            s,
+            format!(
+                "t.rpm: byte 20: bad value \"{want}\" for cell size: must lie in the supported range [0.001 m, 100000 m]"
             )
         );
     }

@@ -138,7 +138,9 @@ impl LoadOptions {
     /// Checks the uniform risk and returns it.
     pub(crate) fn checked_uniform_risk(&self, file: &str) -> Result<f64, FormatError> {
         let r = self.uniform_risk;
-        if r.is_finite() && r > 0.0 && r < 1.0 {
+        // Cells store f32: a risk just below 1 that rounds to 1 would make every flyable
+        // cell no-fly, so it is refused like 1 itself.
+        if r.is_finite() && r > 0.0 && r < 1.0 && (r as f32) < 1.0 {
             Ok(r)
         } else {
             Err(FormatError::BadOption {

@@ -26,7 +26,7 @@
 //! | 72 + n | 4 | CRC-32 (IEEE) of bytes 0 .. 72 + n |
 
 use crate::geo::GeoRef;
-use crate::grid::RiskGrid;
+use crate::grid::{MAX_CELL_SIZE_M, MIN_CELL_SIZE_M, RiskGrid};
 
 use super::{FormatError, LoadOptions, Location};
 
@@ -273,6 +273,14 @@ pub fn parse(bytes: &[u8], file: &str, opts: &LoadOptions) -> Result<RiskGrid, F
             "cell size",
             cell_size.to_string(),
             "must be a finite positive number of metres",
+        ));
+    }
+    if !(MIN_CELL_SIZE_M..=MAX_CELL_SIZE_M).contains(&cell_size) {
+        return Err(r.bad(
+            20,
+            "cell size",
+            format!("{cell_size:e}"),
+            &format!("must lie in the supported range [{MIN_CELL_SIZE_M} m, {MAX_CELL_SIZE_M} m]"),
         ));
     }
     // Checked even when the option replaces it: a file with a bad r_min is broken, and the

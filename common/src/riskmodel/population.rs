@@ -194,7 +194,9 @@ impl DensityRaster {
         };
         let nodata = get("nodata_value");
         let f = unit.to_per_m2();
-        let mut values = Vec::with_capacity(ncols * nrows);
+        // By what the text can hold (a value and its separator take two bytes), not by the
+        // header: a short file announcing a huge grid must fail on its data, not abort.
+        let mut values = Vec::with_capacity((ncols * nrows).min(text.len() / 2 + 1));
         for (ln, line) in lines {
             for (col, tok) in line.split_whitespace().enumerate() {
                 let v: f64 = tok.parse().map_err(|_| {
