@@ -382,23 +382,38 @@ pub fn decode_image(bytes: &[u8], image: &str) -> Result<Image, FormatError> {
     }
 }
 
+/// Skips whitespace and `#` comments (to the end of their line) in a PGM.
+fn skip_space(b: &[u8], pos: &mut usize) {
+    loop {
+        while *pos < b.len() && b[*pos].is_ascii_whitespace() {
+            *pos += 1;
+        }
+        if *pos < b.len() && b[*pos] == b'#' {
+            while *pos < b.len() && b[*pos] != b'\n' {
+                *pos += 1;
+            }
+            continue;
+        }
+        break;
+    }
+}
+
+/// Names pixel `i` of an image `width` wide by its row and column too, which is how a user
+/// finds it in an image editor.
+fn pixel_field(i: usize, width: u32) -> String {
+    format!(
+        "pixel {i} (row {}, column {})",
+        i / width as usize,
+        i % width as usize
+    )
+}
+
 fn decode_pgm(b: &[u8], image: &str) -> Result<Image, FormatError> {
     let ascii = b[1] == b'2';
     let mut pos = 2;
     // Header tokens: width, height, maxval, separated by whitespace and `#` comments.
     let next_token = |pos: &mut usize, field: &str| -> Result<(u32, usize), FormatError> {
-        loop {
-            while *pos < b.len() && b[*pos].is_ascii_whitespace() {
-                *pos += 1;
-            }
-            if *pos < b.len() && b[*pos] == b'#' {
-                while *pos < b.len() && b[*pos] != b'\n' {
-                    *pos += 1;
-                }
-                continue;
-            }
-            break;
-        }
+        skip_space(b, pos);
         let start = *pos;
         while *pos < b.len() && b[*pos].is_ascii_digit() {
             *pos += 1;
@@ -468,28 +483,34 @@ fn decode_pgm(b: &[u8], image: &str) -> Result<Image, FormatError> {
     if ascii {
         let mut p = pos;
         for i in 0..n {
-            let (v, at) = next_token(&mut p, &format!("pixel {i}")).map_err(|e| match e {
-                FormatError::Truncated { file, at, .. } => FormatError::Truncated {
-                    file,
-                    at,
+            skip_space(b, &mut p);
+            let start = p;
+            if start >= b.len() {
+                return Err(FormatError::Truncated {
+                    file: image.to_string(),
+                    at: Location::Byte(start),
                     field: "pixels".into(),
                     detail: format!("{i} of {width} x {height} = {n} pixels"),
-                },
-                other => other,
-            })?;
-            if v > maxval {
-                return Err(FormatError::BadValue {
-                    file: image.to_string(),
-                    at: Location::Byte(at),
-                    field: format!(
-                        "pixel {i} (row {}, column {})",
-                        i / width as usize,
-                        i % width as usize
-                    ),
-                    value: v.to_string(),
-                    detail: format!("above maxval {maxval}"),
                 });
             }
+            while p < b.len() && !b[p].is_ascii_whitespace() {
+                p += 1;
+            }
+            // The whole token is the value: `3x` or `-3` is one bad pixel, not a pixel 3
+            // followed by a malformed one.
+            let token = String::from_utf8_lossy(&b[start..p]);
+            let bad = |detail: String| FormatError::BadValue {
+                file: image.to_string(),
+                at: Location::Byte(start),
+                field: pixel_field(i, width),
+                value: token.to_string(),
+                detail,
+            };
+            let v = match token.parse::<u32>() {
+                Ok(v) if v <= maxval => v,
+                Ok(_) => return Err(bad(format!("above maxval {maxval}"))),
+                Err(_) => return Err(bad(format!("expected an integer in 0..={maxval}"))),
+            };
             raw.push(v as u16);
         }
     } else {
@@ -527,11 +548,7 @@ fn decode_pgm(b: &[u8], image: &str) -> Result<Image, FormatError> {
                 return Err(FormatError::BadValue {
                     file: image.to_string(),
                     at: Location::Byte(pos + i * bpp),
-                    field: format!(
-                        "pixel {i} (row {}, column {})",
-                        i / width as usize,
-                        i % width as usize
-                    ),
+                    field: pixel_field(i, width),
                     value: v.to_string(),
                     detail: format!("above maxval {maxval}"),
                 });
@@ -712,6 +729,29 @@ mod tests {
         let crc = crate::formats::rpm::crc32(&out[12..29]);
         out[29..33].copy_from_slice(&crc.to_be_bytes());
         out
+    }
+
+    fn pgm_error(bytes: &[u8]) -> String {
+        decode_image(bytes, "m.pgm").unwrap_err().to_string()
+    }
+
+    #[test]
+    fn p2_pixel_that_is_not_a_number_is_a_bad_pixel_value() {
+        // Pixel 2 starts at byte 13, after `P2\n2 2\n9\n1 2\n`.
+        for (bytes, value) in [
+            (&b"P2\n2 2\n9\n1 2\n-3 4\n"[..], "-3"),
+            (b"P2\n2 2\n9\n1 2\nabc 4\n", "abc"),
+            (b"P2\n2 2\n9\n1 2\n3x 4\n", "3x"),
+            (b"P2\n2 2\n9\n1 2\n99999999999 4\n", "99999999999"),
+        ] {
+            assert_eq!(
+                pgm_error(bytes),
+                format!(
+                    "m.pgm: byte 13: bad value \"{value}\" for pixel 2 (row 1, column 0): \
+                     expected an integer in 0..=9"
+                )
+            );
+        }
     }
 
     #[test]
