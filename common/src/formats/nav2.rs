@@ -513,6 +513,29 @@ fn decode_pgm(b: &[u8], image: &str) -> Result<Image, FormatError> {
             };
             raw.push(v as u16);
         }
+        // Trailing whitespace and comments are harmless; more values mean the header's size
+        // is not the image's.
+        skip_space(b, &mut p);
+        if p < b.len() {
+            let at = p;
+            let mut more = 0;
+            while p < b.len() {
+                while p < b.len() && !b[p].is_ascii_whitespace() {
+                    p += 1;
+                }
+                more += 1;
+                skip_space(b, &mut p);
+            }
+            return Err(FormatError::WrongDimensions {
+                file: image.to_string(),
+                at: Location::Byte(at),
+                field: "pixels".into(),
+                detail: format!(
+                    "{more} more value{} after the {width} x {height} = {n} pixels",
+                    if more == 1 { "" } else { "s" }
+                ),
+            });
+        }
     } else {
         // Exactly one whitespace byte separates maxval from the binary data.
         if pos >= b.len() || !b[pos].is_ascii_whitespace() {
@@ -535,6 +558,30 @@ fn decode_pgm(b: &[u8], image: &str) -> Result<Image, FormatError> {
                 detail: format!(
                     "{} bytes of pixel data, {width} x {height} x {bpp} = {need} needed",
                     data.len()
+                ),
+            });
+        }
+        // Bytes after the raster mean the header's size is not the image's. Exactly one is
+        // the mark of a header written with CRLF line ends: the `\r` is taken for the single
+        // separator and the `\n` for the first pixel, so every pixel would be read one late.
+        if data.len() > need {
+            let extra = data.len() - need;
+            let (s, hint) = if extra == 1 {
+                (
+                    "",
+                    "; a header ending in CRLF (`\\r\\n`) gives exactly one: its `\\n` is read \
+                     as the first pixel, shifting the raster by one byte",
+                )
+            } else {
+                ("s", "")
+            };
+            return Err(FormatError::WrongDimensions {
+                file: image.to_string(),
+                at: Location::Byte(pos + need),
+                field: "pixels".into(),
+                detail: format!(
+                    "{extra} byte{s} after the {width} x {height} x {bpp} = {need} bytes of pixel \
+                     data{hint}"
                 ),
             });
         }
@@ -752,6 +799,45 @@ mod tests {
                 )
             );
         }
+    }
+
+    #[test]
+    fn data_after_the_raster_is_an_error() {
+        let p5 = [b"P5\n5 4\n255\n".to_vec(), vec![200; 20]].concat();
+        assert_eq!(decode_image(&p5, "m.pgm").unwrap().raw, vec![200; 20]);
+        let extra = [p5, vec![0; 30]].concat();
+        assert_eq!(
+            pgm_error(&extra),
+            "m.pgm: byte 31: wrong dimensions: pixels: 30 bytes after the 5 x 4 x 1 = 20 bytes \
+             of pixel data"
+        );
+        // The separator after maxval is the `\r`; the `\n` was taken for the first pixel.
+        let crlf = [b"P5\r\n5 4\r\n255\r\n".to_vec(), vec![200; 20]].concat();
+        assert_eq!(
+            pgm_error(&crlf),
+            "m.pgm: byte 33: wrong dimensions: pixels: 1 byte after the 5 x 4 x 1 = 20 bytes of \
+             pixel data; a header ending in CRLF (`\\r\\n`) gives exactly one: its `\\n` is \
+             read as the first pixel, shifting the raster by one byte"
+        );
+        let p16 = [b"P5\n1 1\n65535\n".to_vec(), vec![1, 2, 3]].concat();
+        assert_eq!(
+            pgm_error(&p16),
+            "m.pgm: byte 15: wrong dimensions: pixels: 1 byte after the 1 x 1 x 2 = 2 bytes of \
+             pixel data; a header ending in CRLF (`\\r\\n`) gives exactly one: its `\\n` is \
+             read as the first pixel, shifting the raster by one byte"
+        );
+
+        // P2: trailing whitespace and comments are fine, more values are not.
+        let p2 = decode_image(b"P2\n2 1\n9\n1 2 \r\n\n# end\n", "m.pgm").unwrap();
+        assert_eq!(p2.raw, vec![1, 2]);
+        assert_eq!(
+            pgm_error(b"P2\n2 1\n9\n1 2 3 # c\n 4\n"),
+            "m.pgm: byte 13: wrong dimensions: pixels: 2 more values after the 2 x 1 = 2 pixels"
+        );
+        assert_eq!(
+            pgm_error(b"P2\n2 1\n9\n1 2\n3"),
+            "m.pgm: byte 13: wrong dimensions: pixels: 1 more value after the 2 x 1 = 2 pixels"
+        );
     }
 
     #[test]
