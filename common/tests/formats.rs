@@ -622,6 +622,49 @@ fn nav2_image_malformed() {
     );
 }
 
+/// A PGM header's size is not trusted before the data is seen: a 23-byte file announcing
+/// 46340 x 46340 pixels once reserved 4 GiB for them, which aborts a process under a memory
+/// limit. This test binary runs itself again under `ulimit -v` (1 GiB) to decode them.
+#[cfg(target_os = "linux")]
+#[test]
+fn nav2_pgm_size_is_not_reserved_before_the_data_is_seen() {
+    const CHILD: &str = "RISKPLAN_PGM_RESERVE_CHILD";
+    const NAME: &str = "nav2_pgm_size_is_not_reserved_before_the_data_is_seen";
+    if std::env::var_os(CHILD).is_some() {
+        let cases: [(&[u8], &str); 2] = [
+            (
+                b"P5\n46340 46340\n65535\n\0\0",
+                "big.pgm: byte 23: truncated file: pixels: 2 bytes of pixel data, \
+                 46340 x 46340 x 2 = 4294791200 needed",
+            ),
+            (
+                b"P2\n46340 46340\n65535\n0 0",
+                "big.pgm: byte 24: truncated file: pixels: 2 of 46340 x 46340 = 2147395600 pixels",
+            ),
+        ];
+        for (bytes, want) in cases {
+            let e = nav2::decode_image(bytes, "big.pgm").unwrap_err();
+            assert_eq!(e.to_string(), want);
+        }
+        return;
+    }
+    let out = std::process::Command::new("sh")
+        .arg("-c")
+        .arg("ulimit -v 1048576 && exec \"$0\" --exact \"$1\" --test-threads 1")
+        .arg(std::env::current_exe().unwrap())
+        .arg(NAME)
+        .env(CHILD, "1")
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success() && stdout.contains("1 passed"),
+        "{:?}\n{stdout}\n{}",
+        out.status,
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
+
 // ---------------------------------------------------------------- riskplan .rpm
 
 #[test]

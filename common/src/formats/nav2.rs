@@ -479,8 +479,12 @@ fn decode_pgm(b: &[u8], image: &str) -> Result<Image, FormatError> {
         });
     }
     let n = n as usize;
-    let mut raw = Vec::with_capacity(n);
+    // The header's size is not trusted for a reservation: a 23-byte file can announce
+    // 46340 x 46340 pixels. Each P2 value takes at least a digit and a separator; P5
+    // reserves once the data is known to hold the raster.
+    let mut raw = Vec::new();
     if ascii {
+        raw.reserve(n.min((b.len() - pos) / 2 + 1));
         let mut p = pos;
         for i in 0..n {
             skip_space(b, &mut p);
@@ -585,6 +589,7 @@ fn decode_pgm(b: &[u8], image: &str) -> Result<Image, FormatError> {
                 ),
             });
         }
+        raw.reserve(n);
         for i in 0..n {
             let v = if bpp == 2 {
                 u16::from_be_bytes([data[2 * i], data[2 * i + 1]])
