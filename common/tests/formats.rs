@@ -577,35 +577,35 @@ fn nav2_image_malformed() {
     let cases: Vec<(Vec<u8>, &str)> = vec![
         (
             b"P5\n2 2\n255\n\xff\xff\xff".to_vec(),
-            "m.pgm: byte 14: truncated file: pixels: 3 bytes of pixel data, 2 x 2 x 1 = 4 needed",
+            "m.yaml: line 1: image \"m.pgm\": byte 14: truncated file: pixels: 3 bytes of pixel data, 2 x 2 x 1 = 4 needed",
         ),
         (
             b"P5\n2 2\n".to_vec(),
-            "m.pgm: byte 7: truncated file: maxval: the PGM header ends early",
+            "m.yaml: line 1: image \"m.pgm\": byte 7: truncated file: maxval: the PGM header ends early",
         ),
         (
             b"P5\n2 x\n255\n".to_vec(),
-            "m.pgm: byte 5: bad header: height: expected a number, found byte 0x78",
+            "m.yaml: line 1: image \"m.pgm\": byte 5: bad header: height: expected a number, found byte 0x78",
         ),
         (
             b"P5\n0 2\n255\n".to_vec(),
-            "m.pgm: byte 3: bad value \"0\" for width: must be at least 1",
+            "m.yaml: line 1: image \"m.pgm\": byte 3: bad value \"0\" for width: must be at least 1",
         ),
         (
             b"P5\n2 2\n70000\n".to_vec(),
-            "m.pgm: byte 7: bad value \"70000\" for maxval: must be in 1..=65535",
+            "m.yaml: line 1: image \"m.pgm\": byte 7: bad value \"70000\" for maxval: must be in 1..=65535",
         ),
         (
             b"P2\n2 2\n100\n1 2\n3\n".to_vec(),
-            "m.pgm: byte 17: truncated file: pixels: 3 of 2 x 2 = 4 pixels",
+            "m.yaml: line 1: image \"m.pgm\": byte 17: truncated file: pixels: 3 of 2 x 2 = 4 pixels",
         ),
         (
             b"P2\n2 1\n100\n1 200\n".to_vec(),
-            "m.pgm: byte 13: bad value \"200\" for pixel 1 (row 0, column 1): above maxval 100",
+            "m.yaml: line 1: image \"m.pgm\": byte 13: bad value \"200\" for pixel 1 (row 0, column 1): above maxval 100",
         ),
         (
             b"GIF89a".to_vec(),
-            "m.pgm: byte 0: bad header: magic: not a PGM (P2/P5) or PNG image",
+            "m.yaml: line 1: image \"m.pgm\": byte 0: bad header: magic: not a PGM (P2/P5) or PNG image",
         ),
     ];
     for (img, want) in cases {
@@ -615,10 +615,41 @@ fn nav2_image_malformed() {
     let mut png = encode_png(2, 2, png::ColorType::Grayscale, &[1, 2, 3, 4]);
     png.truncate(png.len() - 20);
     let (e, s) = msg(load_with(&yaml_with("m.png", ""), png));
-    assert!(matches!(e, FormatError::BadValue { .. }), "{s}");
+    assert!(matches!(e, FormatError::MissingImage { .. }), "{s}");
     assert!(
-        s.starts_with("m.png: byte 0: bad value \"\" for PNG data: cannot decode PNG"),
+        s.starts_with(
+            "m.yaml: line 1: image \"m.png\": byte 0: bad value \"\" for PNG data: cannot decode PNG"
+        ),
         "{s}"
+    );
+}
+
+#[test]
+fn nav2_image_errors_name_the_yaml_and_the_image_line() {
+    // The image key on line 3: the message leads to the YAML line, then to the image's byte.
+    let yaml = "resolution: 0.5\norigin: [0, 0, 0]\nimage: pt16.pgm\noccupied_thresh: 0.65\nfree_thresh: 0.196\n";
+    let pgm = b"P5\n2 2\n65535\n\x01\x02\x03".to_vec();
+    let e = nav2::parse(yaml.as_bytes(), "map.yaml", &opts(), |_| Ok(pgm.clone())).unwrap_err();
+    assert_eq!(
+        e,
+        FormatError::MissingImage {
+            file: "map.yaml".into(),
+            at: Location::Line(3),
+            image: "pt16.pgm".into(),
+            detail: "byte 16: truncated file: pixels: 3 bytes of pixel data, 2 x 2 x 2 = 8 needed"
+                .into(),
+        }
+    );
+    assert_eq!(
+        e.to_string(),
+        "map.yaml: line 3: image \"pt16.pgm\": byte 16: truncated file: pixels: 3 bytes of pixel data, 2 x 2 x 2 = 8 needed"
+    );
+    // Decoded alone, the image is the file.
+    assert_eq!(
+        nav2::decode_image(&pgm, "pt16.pgm")
+            .unwrap_err()
+            .to_string(),
+        "pt16.pgm: byte 16: truncated file: pixels: 3 bytes of pixel data, 2 x 2 x 2 = 8 needed"
     );
 }
 

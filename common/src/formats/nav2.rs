@@ -304,7 +304,9 @@ pub fn parse_yaml(bytes: &[u8], file: &str) -> Result<Nav2Meta, FormatError> {
 
 /// Loads a Nav2 map. `fetch_image` gets the YAML's `image` value and returns the image's
 /// bytes (the shell resolves it against the YAML's directory). Uses `uniform_risk` (free
-/// cells of trinary maps) and `r_min`; the cell size is the YAML's `resolution`.
+/// cells of trinary maps) and `r_min`; the cell size is the YAML's `resolution`. An image
+/// that cannot be fetched or decoded is a [`FormatError::MissingImage`] naming the YAML file
+/// and the line of its `image` key.
 pub fn parse<F>(
     yaml: &[u8],
     file: &str,
@@ -322,8 +324,14 @@ where
         image: meta.image.clone(),
         detail,
     };
-    let bytes = fetch_image(&meta.image).map_err(missing)?;
-    let img = decode_image(&bytes, &meta.image)?;
+    let bytes = fetch_image(&meta.image).map_err(&missing)?;
+    // A user opens the YAML first: a decoding error names it and the `image` line, then the
+    // place in the image (the image error's text without its leading image name).
+    let img = decode_image(&bytes, &meta.image).map_err(|e| {
+        let text = e.to_string();
+        let prefix = format!("{}: ", meta.image);
+        missing(text.strip_prefix(&prefix).unwrap_or(&text).to_string())
+    })?;
     let (occ, free) = (meta.occupied_thresh, meta.free_thresh);
     let values: Vec<f32> = (0..img.grey.len())
         .map(|i| {
@@ -366,7 +374,7 @@ where
 }
 
 /// Decodes a PGM (P2 or P5, 8 or 16 bit) or PNG image, recognised by its first bytes.
-/// Errors name the image.
+/// Errors name the image as the file (`image` is its name) and a byte in it.
 pub fn decode_image(bytes: &[u8], image: &str) -> Result<Image, FormatError> {
     if bytes.starts_with(&[0x89, b'P', b'N', b'G']) {
         decode_png(bytes, image)
