@@ -614,13 +614,15 @@ fn nav2_image_malformed() {
     }
     let mut png = encode_png(2, 2, png::ColorType::Grayscale, &[1, 2, 3, 4]);
     png.truncate(png.len() - 20);
+    let at = png.len();
     let (e, s) = msg(load_with(&yaml_with("m.png", ""), png));
     assert!(matches!(e, FormatError::MissingImage { .. }), "{s}");
-    assert!(
-        s.starts_with(
-            "m.yaml: line 1: image \"m.png\": byte 0: bad value \"\" for PNG data: cannot decode PNG"
-        ),
-        "{s}"
+    assert_eq!(
+        s,
+        format!(
+            "m.yaml: line 1: image \"m.png\": byte {at}: truncated file: PNG data: cannot decode \
+             PNG: unexpected end of file"
+        )
     );
 }
 

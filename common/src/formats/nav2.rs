@@ -626,19 +626,116 @@ fn decode_pgm(b: &[u8], image: &str) -> Result<Image, FormatError> {
     })
 }
 
+/// A `png` decoding error in the shape of the other image errors, with the decoder's own
+/// message. The crate's errors carry no position, so the file is fed again to its streaming
+/// decoder chunk by chunk: the chunk in which the same error comes up is the place and its
+/// type the value. An end of file is placed where the file ends; an error the stream decoder
+/// does not raise (the header's rows outrun the image data) where the image data ends.
+fn png_error(bytes: &[u8], image: &str, e: &png::DecodingError) -> FormatError {
+    let message = e.to_string();
+    let detail = format!("cannot decode PNG: {}", plain_chunk_types(&message));
+    if matches!(e, png::DecodingError::IoError(io) if io.kind() == std::io::ErrorKind::UnexpectedEof)
+    {
+        return FormatError::Truncated {
+            file: image.to_string(),
+            at: Location::Byte(bytes.len()),
+            field: "PNG data".into(),
+            detail,
+        };
+    }
+    match png_failing_chunk(bytes, &message) {
+        Ok((at, value)) => FormatError::BadValue {
+            file: image.to_string(),
+            at: Location::Byte(at),
+            field: "PNG data".into(),
+            value,
+            detail,
+        },
+        Err(image_data_end) => FormatError::WrongDimensions {
+            file: image.to_string(),
+            at: Location::Byte(image_data_end),
+            field: "PNG data".into(),
+            detail,
+        },
+    }
+}
+
+/// Where `png`'s streaming decoder fails with `message`: the offset of the chunk (0 for the
+/// signature) and its type (the signature's bytes), escaped. Otherwise the offset where the
+/// last IDAT chunk ends (the file's length without one).
+fn png_failing_chunk(bytes: &[u8], message: &str) -> Result<(usize, String), usize> {
+    let mut dec = png::StreamingDecoder::new();
+    let mut sink = Vec::new();
+    let (mut start, mut end) = (0, bytes.len().min(8));
+    let mut idat_end = None;
+    loop {
+        let mut pos = start;
+        // The decoder may take a few steps without consuming a byte, never many.
+        let mut idle = 0;
+        while pos < end && idle < 16 {
+            match dec.update(&bytes[pos..end], &mut sink) {
+                Ok((0, _)) => idle += 1,
+                Ok((k, _)) => {
+                    pos += k;
+                    idle = 0;
+                }
+                Err(e) if e.to_string() == message => {
+                    let name = if start == 0 {
+                        &bytes[..end]
+                    } else {
+                        &bytes[(start + 4).min(end)..(start + 8).min(end)]
+                    };
+                    return Ok((start, name.escape_ascii().to_string()));
+                }
+                Err(_) => return Err(idat_end.unwrap_or(bytes.len())),
+            }
+            // The pixels are not needed, only where the decoder stops.
+            sink.clear();
+        }
+        if end >= bytes.len() {
+            return Err(idat_end.unwrap_or(bytes.len()));
+        }
+        start = end;
+        end = match bytes.get(start..start + 8) {
+            Some(h) => {
+                let len = u32::from_be_bytes([h[0], h[1], h[2], h[3]]) as usize;
+                let end = start
+                    .saturating_add(12)
+                    .saturating_add(len)
+                    .min(bytes.len());
+                if &h[4..] == b"IDAT" {
+                    idat_end = Some(end);
+                }
+                end
+            }
+            None => bytes.len(),
+        };
+    }
+}
+
+/// `png` names chunks in its messages by their `Debug` form
+/// (`ChunkType { type: IDAT, critical: true, ... }`); a user knows them as `IDAT`.
+fn plain_chunk_types(message: &str) -> String {
+    const OPEN: &str = "ChunkType { type: ";
+    let mut out = String::new();
+    let mut rest = message;
+    while let Some(i) = rest.find(OPEN) {
+        let after = &rest[i + OPEN.len()..];
+        let (Some(comma), Some(close)) = (after.find(','), after.find('}')) else {
+            break;
+        };
+        out.push_str(&rest[..i]);
+        out.push_str(&after[..comma.min(close)]);
+        rest = &after[close + 1..];
+    }
+    out.push_str(rest);
+    out
+}
+
 fn decode_png(bytes: &[u8], image: &str) -> Result<Image, FormatError> {
-    let bad = |detail: String| FormatError::BadValue {
-        file: image.to_string(),
-        at: Location::Byte(0),
-        field: "PNG data".into(),
-        value: String::new(),
-        detail,
-    };
     let mut dec = png::Decoder::new(bytes);
     dec.set_transformations(png::Transformations::normalize_to_color8());
-    let mut reader = dec
-        .read_info()
-        .map_err(|e| bad(format!("cannot decode PNG: {e}")))?;
+    let mut reader = dec.read_info().map_err(|e| png_error(bytes, image, &e))?;
     // The header's size is checked before the pixel buffer is allocated: a 100-byte file
     // can announce 200000 x 200000 pixels. Deflate expands at most 1032 to 1, so pixel data
     // larger than that bound of the file cannot be in it.
@@ -666,14 +763,23 @@ fn decode_png(bytes: &[u8], image: &str) -> Result<Image, FormatError> {
     let mut buf = vec![0; out_len];
     let info = reader
         .next_frame(&mut buf)
-        .map_err(|e| bad(format!("cannot decode PNG: {e}")))?;
+        .map_err(|e| png_error(bytes, image, &e))?;
     let (w, h) = (info.width, info.height);
     let channels = match info.color_type {
         png::ColorType::Grayscale => 1,
         png::ColorType::GrayscaleAlpha => 2,
         png::ColorType::Rgb => 3,
         png::ColorType::Rgba => 4,
-        png::ColorType::Indexed => return Err(bad("indexed PNG was not expanded".into())),
+        // The colour type is byte 25, in IHDR.
+        png::ColorType::Indexed => {
+            return Err(FormatError::BadValue {
+                file: image.to_string(),
+                at: Location::Byte(25),
+                field: "colour type".into(),
+                value: "indexed".into(),
+                detail: "the decoder did not expand the palette".into(),
+            });
+        }
     };
     let n = w as usize * h as usize;
     let mut grey = Vec::with_capacity(n);
@@ -850,6 +956,75 @@ mod tests {
         assert_eq!(
             pgm_error(b"P2\n2 1\n9\n1 2\n3"),
             "m.pgm: byte 13: wrong dimensions: pixels: 1 more value after the 2 x 1 = 2 pixels"
+        );
+    }
+
+    fn png_error(bytes: &[u8]) -> String {
+        decode_image(bytes, "m.png").unwrap_err().to_string()
+    }
+
+    /// A chunk of `ty` and `data` with its length and CRC.
+    fn chunk(ty: &[u8; 4], data: &[u8]) -> Vec<u8> {
+        let body = [&ty[..], data].concat();
+        let crc = crate::formats::rpm::crc32(&body);
+        [
+            &(data.len() as u32).to_be_bytes()[..],
+            &body,
+            &crc.to_be_bytes(),
+        ]
+        .concat()
+    }
+
+    #[test]
+    fn png_errors_say_the_chunk_and_the_decoders_message() {
+        // 8 signature bytes, IHDR at 8 (33 bytes in all), IDAT at 33.
+        let good = png_claiming(4, 4);
+        assert_eq!(&good[37..41], b"IDAT");
+        let junk_first = [&good[..8], &chunk(b"junk", &[]), &good[8..]].concat();
+        assert_eq!(
+            png_error(&junk_first),
+            "m.png: byte 8: bad value \"junk\" for PNG data: cannot decode PNG: junk chunk \
+             appeared before IHDR chunk"
+        );
+        let idat_end = 33 + 12 + u32::from_be_bytes(good[33..37].try_into().unwrap()) as usize;
+        let mut bad_zlib = good.clone();
+        bad_zlib[41] ^= 0xff; // the first byte of IDAT data
+        assert_eq!(
+            png_error(&bad_zlib),
+            "m.png: byte 33: bad value \"IDAT\" for PNG data: cannot decode PNG: Corrupt deflate \
+             stream. BadZlibHeader"
+        );
+        let mut bad_crc = good.clone();
+        bad_crc[idat_end - 1] ^= 0xff;
+        let e = png_error(&bad_crc);
+        assert!(
+            e.starts_with(
+                "m.png: byte 33: bad value \"IDAT\" for PNG data: cannot decode PNG: CRC error: \
+                 expected 0x"
+            ) && e.ends_with(" while decoding IDAT chunk."),
+            "{e}"
+        );
+        let mut bad_sig = good.clone();
+        bad_sig[7] = b'x';
+        assert_eq!(
+            png_error(&bad_sig),
+            "m.png: byte 0: bad value \"\\\\x89PNG\\\\r\\\\n\\\\x1ax\" for PNG data: cannot decode \
+             PNG: Invalid PNG signature."
+        );
+        // The file ends inside the IDAT chunk.
+        assert_eq!(
+            png_error(&good[..50]),
+            "m.png: byte 50: truncated file: PNG data: cannot decode PNG: unexpected end of file"
+        );
+        // The header says 5 rows, the image data holds 4: the stream itself is well formed.
+        let tall = png_claiming(4, 5);
+        let idat_end = 33 + 12 + u32::from_be_bytes(tall[33..37].try_into().unwrap()) as usize;
+        assert_eq!(
+            png_error(&tall),
+            format!(
+                "m.png: byte {idat_end}: wrong dimensions: PNG data: cannot decode PNG: IDAT or \
+                 fDAT chunk does not have enough data for image."
+            )
         );
     }
 
