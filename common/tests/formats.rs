@@ -357,6 +357,9 @@ fn nav2_real_maps_load() {
     // depot_speed: scale mode with occupied 1.0, free 0.0: risk = 1 - grey / 255.
     let speed = nav2_real("depot_speed.yaml");
     assert_eq!(speed.meta.mode, nav2::Mode::Scale);
+    for map in [&m, &keepout, &speed] {
+        assert_eq!(map.meta.warnings, Vec::<String>::new(), "only known keys");
+    }
     let pgm = std::fs::read(shared("real/nav2_maps/depot_speed.pgm")).unwrap();
     let pixels = &pgm[pgm.len() - 604 * 307..];
     for (i, &px) in pixels.iter().enumerate().step_by(37) {
@@ -461,6 +464,11 @@ fn nav2_write_round_trips() {
     })
     .unwrap();
     assert_eq!(back.grid.geo(), g.geo());
+    assert_eq!(
+        back.meta.warnings,
+        Vec::<String>::new(),
+        "write uses known keys only"
+    );
     assert_eq!(back.grid.cell_size_m(), g.cell_size_m());
     for (i, (&a, &b)) in g.values().iter().zip(back.grid.values()).enumerate() {
         if a >= 1.0 {
@@ -554,12 +562,48 @@ fn nav2_yaml_malformed() {
         let (_, got) = msg(load_with(text, pgm.clone()));
         assert_eq!(&got, want, "input {text:?}");
     }
-    // Comments and quotes are fine; unknown keys are ignored as Nav2 does.
+    // Comments and quotes are fine; unknown keys are ignored as Nav2 does, with a warning.
     let ok = format!(
         "# map\n{}\nextra_key: 3 # note\n",
         base.replace("image: m.pgm", "image: \"m.pgm\"")
     );
-    assert_eq!(load_with(&ok, pgm.clone()).unwrap().meta.image, "m.pgm");
+    let m = load_with(&ok, pgm.clone()).unwrap();
+    assert_eq!(m.meta.image, "m.pgm");
+    assert_eq!(
+        m.meta.warnings,
+        ["m.yaml: line 9: unknown key `extra_key` is ignored (Nav2 ignores it too)"]
+    );
+    assert_eq!(
+        load_with(&base, pgm).unwrap().meta.warnings,
+        Vec::<String>::new()
+    );
+}
+
+#[test]
+fn nav2_unknown_keys_warn_with_the_closest_known_key() {
+    let pgm = [b"P5\n2 2\n255\n".to_vec(), vec![255; 4]].concat();
+    let yaml = yaml_with(
+        "m.pgm",
+        "mdoe: scale\nnegat: 1\nMode: raw\noccupied: 0.5\norigin_x: 3\nsizes: 2\n",
+    );
+    let m = load_with(&yaml, pgm).unwrap();
+    // The keys are still ignored, as Nav2 does: trinary, not negated.
+    assert_eq!((m.meta.mode, m.meta.negate), (nav2::Mode::Trinary, false));
+    assert_eq!(m.grid.values(), &[0.5; 4]);
+    let hint = "is ignored (Nav2 ignores it too)";
+    assert_eq!(
+        m.meta.warnings,
+        [
+            format!("m.yaml: line 7: unknown key `mdoe` {hint}; did you mean `mode`?"),
+            format!("m.yaml: line 8: unknown key `negat` {hint}; did you mean `negate`?"),
+            format!("m.yaml: line 9: unknown key `Mode` {hint}; did you mean `mode`?"),
+            format!(
+                "m.yaml: line 10: unknown key `occupied` {hint}; did you mean `occupied_thresh`?"
+            ),
+            format!("m.yaml: line 11: unknown key `origin_x` {hint}; did you mean `origin`?"),
+            format!("m.yaml: line 12: unknown key `sizes` {hint}"),
+        ]
+    );
 }
 
 #[test]

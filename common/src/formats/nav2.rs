@@ -3,7 +3,8 @@
 //! YAML keys (Nav2 `map_io`): `image` (relative to the YAML), `resolution` (m per pixel),
 //! `origin` (`[x, y, yaw]` of the lower-left pixel, exactly 3 numbers), `negate` (0/1 or
 //! bool, default 0), `occupied_thresh`, `free_thresh`, `mode` (`trinary` by default,
-//! `scale` or `raw`). Unknown keys are ignored, as Nav2 does. riskplan adds optional
+//! `scale` or `raw`). Unknown keys are ignored, as Nav2 does, but each one is reported in
+//! [`Nav2Meta::warnings`] (with the known key it likely misspells). riskplan adds optional
 //! `geo_lat_deg`, `geo_lon_deg`, `geo_height_m` (the WGS84 position of the lower-left corner),
 //! which Nav2 ignores. The YAML is parsed by hand: Nav2 map files are flat `key: value`
 //! lines, and a full YAML library would be a large dependency for seven keys.
@@ -64,6 +65,10 @@ pub struct Nav2Meta {
     pub geo: Option<GeoRef>,
     /// Line of the `image` key, for messages about the image.
     pub image_line: usize,
+    /// One message per unknown key, naming the file, the line and the key, and the known key
+    /// it most likely misspells. Nav2 ignores unknown keys, so they are no error, but a
+    /// misspelled `mode` or `negate` silently gives a different map: the shell logs these.
+    pub warnings: Vec<String>,
 }
 
 /// A loaded Nav2 map.
@@ -83,6 +88,63 @@ pub struct Image {
     /// The grey sample as stored (for `raw` mode).
     pub raw: Vec<u16>,
     pub opaque: Vec<bool>,
+}
+
+/// The keys [`parse_yaml`] reads: Nav2's own and riskplan's `geo_*`.
+const KNOWN_KEYS: [&str; 10] = [
+    "image",
+    "resolution",
+    "origin",
+    "negate",
+    "occupied_thresh",
+    "free_thresh",
+    "mode",
+    "geo_lat_deg",
+    "geo_lon_deg",
+    "geo_height_m",
+];
+
+/// The warning for an unknown `key` on `line`, with the known key it most likely misspells:
+/// the nearest within two edits (case aside), else one it begins or that begins it
+/// (`origin_x`, `occupied`), so that a truncated or extended key is caught too.
+fn unknown_key_warning(file: &str, line: usize, key: &str) -> String {
+    let lower = key.to_ascii_lowercase();
+    let score = |known: &str| {
+        let d = edit_distance(&lower, known);
+        if d <= 2 {
+            Some(d)
+        } else if lower.len() >= 4 && (lower.starts_with(known) || known.starts_with(&lower)) {
+            Some(3)
+        } else {
+            None
+        }
+    };
+    let best = KNOWN_KEYS
+        .iter()
+        .filter_map(|&k| score(k).map(|s| (s, k)))
+        .min_by_key(|&(s, _)| s);
+    let mut w =
+        format!("{file}: line {line}: unknown key `{key}` is ignored (Nav2 ignores it too)");
+    if let Some((_, k)) = best {
+        let _ = write!(w, "; did you mean `{k}`?");
+    }
+    w
+}
+
+/// Levenshtein distance over characters.
+fn edit_distance(a: &str, b: &str) -> usize {
+    let b: Vec<char> = b.chars().collect();
+    let mut row: Vec<usize> = (0..=b.len()).collect();
+    for (i, ca) in a.chars().enumerate() {
+        let mut diag = row[0];
+        row[0] = i + 1;
+        for (j, &cb) in b.iter().enumerate() {
+            let up = row[j + 1];
+            row[j + 1] = (diag + usize::from(ca != cb)).min(up + 1).min(row[j] + 1);
+            diag = up;
+        }
+    }
+    row[b.len()]
 }
 
 /// Strips a `#` comment that is not inside quotes.
@@ -289,6 +351,11 @@ pub fn parse_yaml(bytes: &[u8], file: &str) -> Result<Nav2Meta, FormatError> {
             ));
         }
     };
+    let warnings = seen
+        .iter()
+        .filter(|(k, _, _)| !KNOWN_KEYS.contains(&k.as_str()))
+        .map(|(k, n, _)| unknown_key_warning(file, *n, k))
+        .collect();
     Ok(Nav2Meta {
         image,
         resolution,
@@ -299,6 +366,7 @@ pub fn parse_yaml(bytes: &[u8], file: &str) -> Result<Nav2Meta, FormatError> {
         mode,
         geo,
         image_line,
+        warnings,
     })
 }
 
@@ -871,6 +939,15 @@ pub fn write(grid: &RiskGrid, image_name: &str, mode: WriteMode) -> Nav2Files {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn edit_distance_counts_single_character_edits() {
+        assert_eq!(edit_distance("mdoe", "mode"), 2);
+        assert_eq!(edit_distance("negat", "negate"), 1);
+        assert_eq!(edit_distance("", "mode"), 4);
+        assert_eq!(edit_distance("image", "image"), 0);
+        assert_eq!(edit_distance("resolutoin", "resolution"), 2);
+    }
 
     #[test]
     fn comments_outside_quotes_only() {
