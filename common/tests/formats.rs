@@ -464,6 +464,9 @@ fn nav2_real_maps_load() {
     // depot_speed: scale mode with occupied 1.0, free 0.0: risk = 1 - grey / 255.
     let speed = nav2_real("depot_speed.yaml");
     assert_eq!(speed.meta.mode, nav2::Mode::Scale);
+    for map in [&m, &keepout, &speed] {
+        assert_eq!(map.meta.warnings, Vec::<String>::new(), "only known keys");
+    }
     let pgm = std::fs::read(shared("real/nav2_maps/depot_speed.pgm")).unwrap();
     let pixels = &pgm[pgm.len() - 604 * 307..];
     for (i, &px) in pixels.iter().enumerate().step_by(37) {
@@ -568,6 +571,11 @@ fn nav2_write_round_trips() {
     })
     .unwrap();
     assert_eq!(back.grid.geo(), g.geo());
+    assert_eq!(
+        back.meta.warnings,
+        Vec::<String>::new(),
+        "write uses known keys only"
+    );
     assert_eq!(back.grid.cell_size_m(), g.cell_size_m());
     for (i, (&a, &b)) in g.values().iter().zip(back.grid.values()).enumerate() {
         if a >= 1.0 {
@@ -661,12 +669,48 @@ fn nav2_yaml_malformed() {
         let (_, got) = msg(load_with(text, pgm.clone()));
         assert_eq!(&got, want, "input {text:?}");
     }
-    // Comments and quotes are fine; unknown keys are ignored as Nav2 does.
+    // Comments and quotes are fine; unknown keys are ignored as Nav2 does, with a warning.
     let ok = format!(
         "# map\n{}\nextra_key: 3 # note\n",
         base.replace("image: m.pgm", "image: \"m.pgm\"")
     );
-    assert_eq!(load_with(&ok, pgm.clone()).unwrap().meta.image, "m.pgm");
+    let m = load_with(&ok, pgm.clone()).unwrap();
+    assert_eq!(m.meta.image, "m.pgm");
+    assert_eq!(
+        m.meta.warnings,
+        ["m.yaml: line 9: unknown key `extra_key` is ignored (Nav2 ignores it too)"]
+    );
+    assert_eq!(
+        load_with(&base, pgm).unwrap().meta.warnings,
+        Vec::<String>::new()
+    );
+}
+
+#[test]
+fn nav2_unknown_keys_warn_with_the_closest_known_key() {
+    let pgm = [b"P5\n2 2\n255\n".to_vec(), vec![255; 4]].concat();
+    let yaml = yaml_with(
+        "m.pgm",
+        "mdoe: scale\nnegat: 1\nMode: raw\noccupied: 0.5\norigin_x: 3\nsizes: 2\n",
+    );
+    let m = load_with(&yaml, pgm).unwrap();
+    // The keys are still ignored, as Nav2 does: trinary, not negated.
+    assert_eq!((m.meta.mode, m.meta.negate), (nav2::Mode::Trinary, false));
+    assert_eq!(m.grid.values(), &[0.5; 4]);
+    let hint = "is ignored (Nav2 ignores it too)";
+    assert_eq!(
+        m.meta.warnings,
+        [
+            format!("m.yaml: line 7: unknown key `mdoe` {hint}; did you mean `mode`?"),
+            format!("m.yaml: line 8: unknown key `negat` {hint}; did you mean `negate`?"),
+            format!("m.yaml: line 9: unknown key `Mode` {hint}; did you mean `mode`?"),
+            format!(
+                "m.yaml: line 10: unknown key `occupied` {hint}; did you mean `occupied_thresh`?"
+            ),
+            format!("m.yaml: line 11: unknown key `origin_x` {hint}; did you mean `origin`?"),
+            format!("m.yaml: line 12: unknown key `sizes` {hint}"),
+        ]
+    );
 }
 
 #[test]
@@ -684,35 +728,35 @@ fn nav2_image_malformed() {
     let cases: Vec<(Vec<u8>, &str)> = vec![
         (
             b"P5\n2 2\n255\n\xff\xff\xff".to_vec(),
-            "m.pgm: byte 14: truncated file: pixels: 3 bytes of pixel data, 2 x 2 x 1 = 4 needed",
+            "m.yaml: line 1: image \"m.pgm\": byte 14: truncated file: pixels: 3 bytes of pixel data, 2 x 2 x 1 = 4 needed",
         ),
         (
             b"P5\n2 2\n".to_vec(),
-            "m.pgm: byte 7: truncated file: maxval: the PGM header ends early",
+            "m.yaml: line 1: image \"m.pgm\": byte 7: truncated file: maxval: the PGM header ends early",
         ),
         (
             b"P5\n2 x\n255\n".to_vec(),
-            "m.pgm: byte 5: bad header: height: expected a number, found byte 0x78",
+            "m.yaml: line 1: image \"m.pgm\": byte 5: bad header: height: expected a number, found byte 0x78",
         ),
         (
             b"P5\n0 2\n255\n".to_vec(),
-            "m.pgm: byte 3: bad value \"0\" for width: must be at least 1",
+            "m.yaml: line 1: image \"m.pgm\": byte 3: bad value \"0\" for width: must be at least 1",
         ),
         (
             b"P5\n2 2\n70000\n".to_vec(),
-            "m.pgm: byte 7: bad value \"70000\" for maxval: must be in 1..=65535",
+            "m.yaml: line 1: image \"m.pgm\": byte 7: bad value \"70000\" for maxval: must be in 1..=65535",
         ),
         (
             b"P2\n2 2\n100\n1 2\n3\n".to_vec(),
-            "m.pgm: byte 17: truncated file: pixels: 3 of 2 x 2 = 4 pixels",
+            "m.yaml: line 1: image \"m.pgm\": byte 17: truncated file: pixels: 3 of 2 x 2 = 4 pixels",
         ),
         (
             b"P2\n2 1\n100\n1 200\n".to_vec(),
-            "m.pgm: byte 13: bad value \"200\" for pixel 1 (row 0, column 1): above maxval 100",
+            "m.yaml: line 1: image \"m.pgm\": byte 13: bad value \"200\" for pixel 1 (row 0, column 1): above maxval 100",
         ),
         (
             b"GIF89a".to_vec(),
-            "m.pgm: byte 0: bad header: magic: not a PGM (P2/P5) or PNG image",
+            "m.yaml: line 1: image \"m.pgm\": byte 0: bad header: magic: not a PGM (P2/P5) or PNG image",
         ),
     ];
     for (img, want) in cases {
@@ -721,11 +765,87 @@ fn nav2_image_malformed() {
     }
     let mut png = encode_png(2, 2, png::ColorType::Grayscale, &[1, 2, 3, 4]);
     png.truncate(png.len() - 20);
+    let at = png.len();
     let (e, s) = msg(load_with(&yaml_with("m.png", ""), png));
-    assert!(matches!(e, FormatError::BadValue { .. }), "{s}");
+    assert!(matches!(e, FormatError::MissingImage { .. }), "{s}");
+    assert_eq!(
+        s,
+        format!(
+            "m.yaml: line 1: image \"m.png\": byte {at}: truncated file: PNG data: cannot decode \
+             PNG: unexpected end of file"
+        )
+    );
+}
+
+#[test]
+fn nav2_image_errors_name_the_yaml_and_the_image_line() {
+    // The image key on line 3: the message leads to the YAML line, then to the image's byte.
+    let yaml = "resolution: 0.5\norigin: [0, 0, 0]\nimage: pt16.pgm\noccupied_thresh: 0.65\nfree_thresh: 0.196\n";
+    let pgm = b"P5\n2 2\n65535\n\x01\x02\x03".to_vec();
+    let e = nav2::parse(yaml.as_bytes(), "map.yaml", &opts(), |_| Ok(pgm.clone())).unwrap_err();
+    assert_eq!(
+        e,
+        FormatError::MissingImage {
+            file: "map.yaml".into(),
+            at: Location::Line(3),
+            image: "pt16.pgm".into(),
+            detail: "byte 16: truncated file: pixels: 3 bytes of pixel data, 2 x 2 x 2 = 8 needed"
+                .into(),
+        }
+    );
+    assert_eq!(
+        e.to_string(),
+        "map.yaml: line 3: image \"pt16.pgm\": byte 16: truncated file: pixels: 3 bytes of pixel data, 2 x 2 x 2 = 8 needed"
+    );
+    // Decoded alone, the image is the file.
+    assert_eq!(
+        nav2::decode_image(&pgm, "pt16.pgm")
+            .unwrap_err()
+            .to_string(),
+        "pt16.pgm: byte 16: truncated file: pixels: 3 bytes of pixel data, 2 x 2 x 2 = 8 needed"
+    );
+}
+
+/// A PGM header's size is not trusted before the data is seen: a 23-byte file announcing
+/// 46340 x 46340 pixels once reserved 4 GiB for them, which aborts a process under a memory
+/// limit. This test binary runs itself again under `ulimit -v` (1 GiB) to decode them.
+#[cfg(target_os = "linux")]
+#[test]
+fn nav2_pgm_size_is_not_reserved_before_the_data_is_seen() {
+    const CHILD: &str = "RISKPLAN_PGM_RESERVE_CHILD";
+    const NAME: &str = "nav2_pgm_size_is_not_reserved_before_the_data_is_seen";
+    if std::env::var_os(CHILD).is_some() {
+        let cases: [(&[u8], &str); 2] = [
+            (
+                b"P5\n46340 46340\n65535\n\0\0",
+                "big.pgm: byte 23: truncated file: pixels: 2 bytes of pixel data, \
+                 46340 x 46340 x 2 = 4294791200 needed",
+            ),
+            (
+                b"P2\n46340 46340\n65535\n0 0",
+                "big.pgm: byte 24: truncated file: pixels: 2 of 46340 x 46340 = 2147395600 pixels",
+            ),
+        ];
+        for (bytes, want) in cases {
+            let e = nav2::decode_image(bytes, "big.pgm").unwrap_err();
+            assert_eq!(e.to_string(), want);
+        }
+        return;
+    }
+    let out = std::process::Command::new("sh")
+        .arg("-c")
+        .arg("ulimit -v 1048576 && exec \"$0\" --exact \"$1\" --test-threads 1")
+        .arg(std::env::current_exe().unwrap())
+        .arg(NAME)
+        .env(CHILD, "1")
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
     assert!(
-        s.starts_with("m.png: byte 0: bad value \"\" for PNG data: cannot decode PNG"),
-        "{s}"
+        out.status.success() && stdout.contains("1 passed"),
+        "{:?}\n{stdout}\n{}",
+        out.status,
+        String::from_utf8_lossy(&out.stderr)
     );
 }
 

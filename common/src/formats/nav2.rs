@@ -3,7 +3,8 @@
 //! YAML keys (Nav2 `map_io`): `image` (relative to the YAML), `resolution` (m per pixel),
 //! `origin` (`[x, y, yaw]` of the lower-left pixel, exactly 3 numbers), `negate` (0/1 or
 //! bool, default 0), `occupied_thresh`, `free_thresh`, `mode` (`trinary` by default,
-//! `scale` or `raw`). Unknown keys are ignored, as Nav2 does. riskplan adds optional
+//! `scale` or `raw`). Unknown keys are ignored, as Nav2 does, but each one is reported in
+//! [`Nav2Meta::warnings`] (with the known key it likely misspells). riskplan adds optional
 //! `geo_lat_deg`, `geo_lon_deg`, `geo_height_m` (the WGS84 position of the lower-left corner),
 //! which Nav2 ignores. The YAML is parsed by hand: Nav2 map files are flat `key: value`
 //! lines, and a full YAML library would be a large dependency for seven keys.
@@ -64,6 +65,10 @@ pub struct Nav2Meta {
     pub geo: Option<GeoRef>,
     /// Line of the `image` key, for messages about the image.
     pub image_line: usize,
+    /// One message per unknown key, naming the file, the line and the key, and the known key
+    /// it most likely misspells. Nav2 ignores unknown keys, so they are no error, but a
+    /// misspelled `mode` or `negate` silently gives a different map: the shell logs these.
+    pub warnings: Vec<String>,
 }
 
 /// A loaded Nav2 map.
@@ -83,6 +88,63 @@ pub struct Image {
     /// The grey sample as stored (for `raw` mode).
     pub raw: Vec<u16>,
     pub opaque: Vec<bool>,
+}
+
+/// The keys [`parse_yaml`] reads: Nav2's own and riskplan's `geo_*`.
+const KNOWN_KEYS: [&str; 10] = [
+    "image",
+    "resolution",
+    "origin",
+    "negate",
+    "occupied_thresh",
+    "free_thresh",
+    "mode",
+    "geo_lat_deg",
+    "geo_lon_deg",
+    "geo_height_m",
+];
+
+/// The warning for an unknown `key` on `line`, with the known key it most likely misspells:
+/// the nearest within two edits (case aside), else one it begins or that begins it
+/// (`origin_x`, `occupied`), so that a truncated or extended key is caught too.
+fn unknown_key_warning(file: &str, line: usize, key: &str) -> String {
+    let lower = key.to_ascii_lowercase();
+    let score = |known: &str| {
+        let d = edit_distance(&lower, known);
+        if d <= 2 {
+            Some(d)
+        } else if lower.len() >= 4 && (lower.starts_with(known) || known.starts_with(&lower)) {
+            Some(3)
+        } else {
+            None
+        }
+    };
+    let best = KNOWN_KEYS
+        .iter()
+        .filter_map(|&k| score(k).map(|s| (s, k)))
+        .min_by_key(|&(s, _)| s);
+    let mut w =
+        format!("{file}: line {line}: unknown key `{key}` is ignored (Nav2 ignores it too)");
+    if let Some((_, k)) = best {
+        let _ = write!(w, "; did you mean `{k}`?");
+    }
+    w
+}
+
+/// Levenshtein distance over characters.
+fn edit_distance(a: &str, b: &str) -> usize {
+    let b: Vec<char> = b.chars().collect();
+    let mut row: Vec<usize> = (0..=b.len()).collect();
+    for (i, ca) in a.chars().enumerate() {
+        let mut diag = row[0];
+        row[0] = i + 1;
+        for (j, &cb) in b.iter().enumerate() {
+            let up = row[j + 1];
+            row[j + 1] = (diag + usize::from(ca != cb)).min(up + 1).min(row[j] + 1);
+            diag = up;
+        }
+    }
+    row[b.len()]
 }
 
 /// Strips a `#` comment that is not inside quotes.
@@ -289,6 +351,11 @@ pub fn parse_yaml(bytes: &[u8], file: &str) -> Result<Nav2Meta, FormatError> {
             ));
         }
     };
+    let warnings = seen
+        .iter()
+        .filter(|(k, _, _)| !KNOWN_KEYS.contains(&k.as_str()))
+        .map(|(k, n, _)| unknown_key_warning(file, *n, k))
+        .collect();
     Ok(Nav2Meta {
         image,
         resolution,
@@ -299,12 +366,15 @@ pub fn parse_yaml(bytes: &[u8], file: &str) -> Result<Nav2Meta, FormatError> {
         mode,
         geo,
         image_line,
+        warnings,
     })
 }
 
 /// Loads a Nav2 map. `fetch_image` gets the YAML's `image` value and returns the image's
 /// bytes (the shell resolves it against the YAML's directory). Uses `uniform_risk` (free
-/// cells of trinary maps) and `r_min`; the cell size is the YAML's `resolution`.
+/// cells of trinary maps) and `r_min`; the cell size is the YAML's `resolution`. An image
+/// that cannot be fetched or decoded is a [`FormatError::MissingImage`] naming the YAML file
+/// and the line of its `image` key.
 pub fn parse<F>(
     yaml: &[u8],
     file: &str,
@@ -322,8 +392,14 @@ where
         image: meta.image.clone(),
         detail,
     };
-    let bytes = fetch_image(&meta.image).map_err(missing)?;
-    let img = decode_image(&bytes, &meta.image)?;
+    let bytes = fetch_image(&meta.image).map_err(&missing)?;
+    // A user opens the YAML first: a decoding error names it and the `image` line, then the
+    // place in the image (the image error's text without its leading image name).
+    let img = decode_image(&bytes, &meta.image).map_err(|e| {
+        let text = e.to_string();
+        let prefix = format!("{}: ", meta.image);
+        missing(text.strip_prefix(&prefix).unwrap_or(&text).to_string())
+    })?;
     let (occ, free) = (meta.occupied_thresh, meta.free_thresh);
     let values: Vec<f32> = (0..img.grey.len())
         .map(|i| {
@@ -366,7 +442,7 @@ where
 }
 
 /// Decodes a PGM (P2 or P5, 8 or 16 bit) or PNG image, recognised by its first bytes.
-/// Errors name the image.
+/// Errors name the image as the file (`image` is its name) and a byte in it.
 pub fn decode_image(bytes: &[u8], image: &str) -> Result<Image, FormatError> {
     if bytes.starts_with(&[0x89, b'P', b'N', b'G']) {
         decode_png(bytes, image)
@@ -382,23 +458,38 @@ pub fn decode_image(bytes: &[u8], image: &str) -> Result<Image, FormatError> {
     }
 }
 
+/// Skips whitespace and `#` comments (to the end of their line) in a PGM.
+fn skip_space(b: &[u8], pos: &mut usize) {
+    loop {
+        while *pos < b.len() && b[*pos].is_ascii_whitespace() {
+            *pos += 1;
+        }
+        if *pos < b.len() && b[*pos] == b'#' {
+            while *pos < b.len() && b[*pos] != b'\n' {
+                *pos += 1;
+            }
+            continue;
+        }
+        break;
+    }
+}
+
+/// Names pixel `i` of an image `width` wide by its row and column too, which is how a user
+/// finds it in an image editor.
+fn pixel_field(i: usize, width: u32) -> String {
+    format!(
+        "pixel {i} (row {}, column {})",
+        i / width as usize,
+        i % width as usize
+    )
+}
+
 fn decode_pgm(b: &[u8], image: &str) -> Result<Image, FormatError> {
     let ascii = b[1] == b'2';
     let mut pos = 2;
     // Header tokens: width, height, maxval, separated by whitespace and `#` comments.
     let next_token = |pos: &mut usize, field: &str| -> Result<(u32, usize), FormatError> {
-        loop {
-            while *pos < b.len() && b[*pos].is_ascii_whitespace() {
-                *pos += 1;
-            }
-            if *pos < b.len() && b[*pos] == b'#' {
-                while *pos < b.len() && b[*pos] != b'\n' {
-                    *pos += 1;
-                }
-                continue;
-            }
-            break;
-        }
+        skip_space(b, pos);
         let start = *pos;
         while *pos < b.len() && b[*pos].is_ascii_digit() {
             *pos += 1;
@@ -464,33 +555,66 @@ fn decode_pgm(b: &[u8], image: &str) -> Result<Image, FormatError> {
         });
     }
     let n = n as usize;
-    let mut raw = Vec::with_capacity(n);
+    // The header's size is not trusted for a reservation: a 23-byte file can announce
+    // 46340 x 46340 pixels. Each P2 value takes at least a digit and a separator; P5
+    // reserves once the data is known to hold the raster.
+    let mut raw = Vec::new();
     if ascii {
+        raw.reserve(n.min((b.len() - pos) / 2 + 1));
         let mut p = pos;
         for i in 0..n {
-            let (v, at) = next_token(&mut p, &format!("pixel {i}")).map_err(|e| match e {
-                FormatError::Truncated { file, at, .. } => FormatError::Truncated {
-                    file,
-                    at,
+            skip_space(b, &mut p);
+            let start = p;
+            if start >= b.len() {
+                return Err(FormatError::Truncated {
+                    file: image.to_string(),
+                    at: Location::Byte(start),
                     field: "pixels".into(),
                     detail: format!("{i} of {width} x {height} = {n} pixels"),
-                },
-                other => other,
-            })?;
-            if v > maxval {
-                return Err(FormatError::BadValue {
-                    file: image.to_string(),
-                    at: Location::Byte(at),
-                    field: format!(
-                        "pixel {i} (row {}, column {})",
-                        i / width as usize,
-                        i % width as usize
-                    ),
-                    value: v.to_string(),
-                    detail: format!("above maxval {maxval}"),
                 });
             }
+            while p < b.len() && !b[p].is_ascii_whitespace() {
+                p += 1;
+            }
+            // The whole token is the value: `3x` or `-3` is one bad pixel, not a pixel 3
+            // followed by a malformed one.
+            let token = String::from_utf8_lossy(&b[start..p]);
+            let bad = |detail: String| FormatError::BadValue {
+                file: image.to_string(),
+                at: Location::Byte(start),
+                field: pixel_field(i, width),
+                value: token.to_string(),
+                detail,
+            };
+            let v = match token.parse::<u32>() {
+                Ok(v) if v <= maxval => v,
+                Ok(_) => return Err(bad(format!("above maxval {maxval}"))),
+                Err(_) => return Err(bad(format!("expected an integer in 0..={maxval}"))),
+            };
             raw.push(v as u16);
+        }
+        // Trailing whitespace and comments are harmless; more values mean the header's size
+        // is not the image's.
+        skip_space(b, &mut p);
+        if p < b.len() {
+            let at = p;
+            let mut more = 0;
+            while p < b.len() {
+                while p < b.len() && !b[p].is_ascii_whitespace() {
+                    p += 1;
+                }
+                more += 1;
+                skip_space(b, &mut p);
+            }
+            return Err(FormatError::WrongDimensions {
+                file: image.to_string(),
+                at: Location::Byte(at),
+                field: "pixels".into(),
+                detail: format!(
+                    "{more} more value{} after the {width} x {height} = {n} pixels",
+                    if more == 1 { "" } else { "s" }
+                ),
+            });
         }
     } else {
         // Exactly one whitespace byte separates maxval from the binary data.
@@ -517,6 +641,31 @@ fn decode_pgm(b: &[u8], image: &str) -> Result<Image, FormatError> {
                 ),
             });
         }
+        // Bytes after the raster mean the header's size is not the image's. Exactly one is
+        // the mark of a header written with CRLF line ends: the `\r` is taken for the single
+        // separator and the `\n` for the first pixel, so every pixel would be read one late.
+        if data.len() > need {
+            let extra = data.len() - need;
+            let (s, hint) = if extra == 1 {
+                (
+                    "",
+                    "; a header ending in CRLF (`\\r\\n`) gives exactly one: its `\\n` is read \
+                     as the first pixel, shifting the raster by one byte",
+                )
+            } else {
+                ("s", "")
+            };
+            return Err(FormatError::WrongDimensions {
+                file: image.to_string(),
+                at: Location::Byte(pos + need),
+                field: "pixels".into(),
+                detail: format!(
+                    "{extra} byte{s} after the {width} x {height} x {bpp} = {need} bytes of pixel \
+                     data{hint}"
+                ),
+            });
+        }
+        raw.reserve(n);
         for i in 0..n {
             let v = if bpp == 2 {
                 u16::from_be_bytes([data[2 * i], data[2 * i + 1]])
@@ -527,11 +676,7 @@ fn decode_pgm(b: &[u8], image: &str) -> Result<Image, FormatError> {
                 return Err(FormatError::BadValue {
                     file: image.to_string(),
                     at: Location::Byte(pos + i * bpp),
-                    field: format!(
-                        "pixel {i} (row {}, column {})",
-                        i / width as usize,
-                        i % width as usize
-                    ),
+                    field: pixel_field(i, width),
                     value: v.to_string(),
                     detail: format!("above maxval {maxval}"),
                 });
@@ -549,19 +694,116 @@ fn decode_pgm(b: &[u8], image: &str) -> Result<Image, FormatError> {
     })
 }
 
+/// A `png` decoding error in the shape of the other image errors, with the decoder's own
+/// message. The crate's errors carry no position, so the file is fed again to its streaming
+/// decoder chunk by chunk: the chunk in which the same error comes up is the place and its
+/// type the value. An end of file is placed where the file ends; an error the stream decoder
+/// does not raise (the header's rows outrun the image data) where the image data ends.
+fn png_error(bytes: &[u8], image: &str, e: &png::DecodingError) -> FormatError {
+    let message = e.to_string();
+    let detail = format!("cannot decode PNG: {}", plain_chunk_types(&message));
+    if matches!(e, png::DecodingError::IoError(io) if io.kind() == std::io::ErrorKind::UnexpectedEof)
+    {
+        return FormatError::Truncated {
+            file: image.to_string(),
+            at: Location::Byte(bytes.len()),
+            field: "PNG data".into(),
+            detail,
+        };
+    }
+    match png_failing_chunk(bytes, &message) {
+        Ok((at, value)) => FormatError::BadValue {
+            file: image.to_string(),
+            at: Location::Byte(at),
+            field: "PNG data".into(),
+            value,
+            detail,
+        },
+        Err(image_data_end) => FormatError::WrongDimensions {
+            file: image.to_string(),
+            at: Location::Byte(image_data_end),
+            field: "PNG data".into(),
+            detail,
+        },
+    }
+}
+
+/// Where `png`'s streaming decoder fails with `message`: the offset of the chunk (0 for the
+/// signature) and its type (the signature's bytes), escaped. Otherwise the offset where the
+/// last IDAT chunk ends (the file's length without one).
+fn png_failing_chunk(bytes: &[u8], message: &str) -> Result<(usize, String), usize> {
+    let mut dec = png::StreamingDecoder::new();
+    let mut sink = Vec::new();
+    let (mut start, mut end) = (0, bytes.len().min(8));
+    let mut idat_end = None;
+    loop {
+        let mut pos = start;
+        // The decoder may take a few steps without consuming a byte, never many.
+        let mut idle = 0;
+        while pos < end && idle < 16 {
+            match dec.update(&bytes[pos..end], &mut sink) {
+                Ok((0, _)) => idle += 1,
+                Ok((k, _)) => {
+                    pos += k;
+                    idle = 0;
+                }
+                Err(e) if e.to_string() == message => {
+                    let name = if start == 0 {
+                        &bytes[..end]
+                    } else {
+                        &bytes[(start + 4).min(end)..(start + 8).min(end)]
+                    };
+                    return Ok((start, name.escape_ascii().to_string()));
+                }
+                Err(_) => return Err(idat_end.unwrap_or(bytes.len())),
+            }
+            // The pixels are not needed, only where the decoder stops.
+            sink.clear();
+        }
+        if end >= bytes.len() {
+            return Err(idat_end.unwrap_or(bytes.len()));
+        }
+        start = end;
+        end = match bytes.get(start..start + 8) {
+            Some(h) => {
+                let len = u32::from_be_bytes([h[0], h[1], h[2], h[3]]) as usize;
+                let end = start
+                    .saturating_add(12)
+                    .saturating_add(len)
+                    .min(bytes.len());
+                if &h[4..] == b"IDAT" {
+                    idat_end = Some(end);
+                }
+                end
+            }
+            None => bytes.len(),
+        };
+    }
+}
+
+/// `png` names chunks in its messages by their `Debug` form
+/// (`ChunkType { type: IDAT, critical: true, ... }`); a user knows them as `IDAT`.
+fn plain_chunk_types(message: &str) -> String {
+    const OPEN: &str = "ChunkType { type: ";
+    let mut out = String::new();
+    let mut rest = message;
+    while let Some(i) = rest.find(OPEN) {
+        let after = &rest[i + OPEN.len()..];
+        let (Some(comma), Some(close)) = (after.find(','), after.find('}')) else {
+            break;
+        };
+        out.push_str(&rest[..i]);
+        out.push_str(&after[..comma.min(close)]);
+        rest = &after[close + 1..];
+    }
+    out.push_str(rest);
+    out
+}
+
 fn decode_png(bytes: &[u8], image: &str) -> Result<Image, FormatError> {
-    let bad = |detail: String| FormatError::BadValue {
-        file: image.to_string(),
-        at: Location::Byte(0),
-        field: "PNG data".into(),
-        value: String::new(),
-        detail,
-    };
     let mut dec = png::Decoder::new(bytes);
     dec.set_transformations(png::Transformations::normalize_to_color8());
-    let mut reader = dec
-        .read_info()
-        .map_err(|e| bad(format!("cannot decode PNG: {e}")))?;
+    let mut reader = dec.read_info().map_err(|e| png_error(bytes, image, &e))?;
     // The header's size is checked before the pixel buffer is allocated: a 100-byte file
     // can announce 200000 x 200000 pixels. Deflate expands at most 1032 to 1, so pixel data
     // larger than that bound of the file cannot be in it.
@@ -589,14 +831,23 @@ fn decode_png(bytes: &[u8], image: &str) -> Result<Image, FormatError> {
     let mut buf = vec![0; out_len];
     let info = reader
         .next_frame(&mut buf)
-        .map_err(|e| bad(format!("cannot decode PNG: {e}")))?;
+        .map_err(|e| png_error(bytes, image, &e))?;
     let (w, h) = (info.width, info.height);
     let channels = match info.color_type {
         png::ColorType::Grayscale => 1,
         png::ColorType::GrayscaleAlpha => 2,
         png::ColorType::Rgb => 3,
         png::ColorType::Rgba => 4,
-        png::ColorType::Indexed => return Err(bad("indexed PNG was not expanded".into())),
+        // The colour type is byte 25, in IHDR.
+        png::ColorType::Indexed => {
+            return Err(FormatError::BadValue {
+                file: image.to_string(),
+                at: Location::Byte(25),
+                field: "colour type".into(),
+                value: "indexed".into(),
+                detail: "the decoder did not expand the palette".into(),
+            });
+        }
     };
     let n = w as usize * h as usize;
     let mut grey = Vec::with_capacity(n);
@@ -690,6 +941,15 @@ mod tests {
     use super::*;
 
     #[test]
+    fn edit_distance_counts_single_character_edits() {
+        assert_eq!(edit_distance("mdoe", "mode"), 2);
+        assert_eq!(edit_distance("negat", "negate"), 1);
+        assert_eq!(edit_distance("", "mode"), 4);
+        assert_eq!(edit_distance("image", "image"), 0);
+        assert_eq!(edit_distance("resolutoin", "resolution"), 2);
+    }
+
+    #[test]
     fn comments_outside_quotes_only() {
         assert_eq!(strip_comment("image: a.pgm # c"), "image: a.pgm ");
         assert_eq!(strip_comment("image: \"a #1.pgm\""), "image: \"a #1.pgm\"");
@@ -712,6 +972,137 @@ mod tests {
         let crc = crate::formats::rpm::crc32(&out[12..29]);
         out[29..33].copy_from_slice(&crc.to_be_bytes());
         out
+    }
+
+    fn pgm_error(bytes: &[u8]) -> String {
+        decode_image(bytes, "m.pgm").unwrap_err().to_string()
+    }
+
+    #[test]
+    fn p2_pixel_that_is_not_a_number_is_a_bad_pixel_value() {
+        // Pixel 2 starts at byte 13, after `P2\n2 2\n9\n1 2\n`.
+        for (bytes, value) in [
+            (&b"P2\n2 2\n9\n1 2\n-3 4\n"[..], "-3"),
+            (b"P2\n2 2\n9\n1 2\nabc 4\n", "abc"),
+            (b"P2\n2 2\n9\n1 2\n3x 4\n", "3x"),
+            (b"P2\n2 2\n9\n1 2\n99999999999 4\n", "99999999999"),
+        ] {
+            assert_eq!(
+                pgm_error(bytes),
+                format!(
+                    "m.pgm: byte 13: bad value \"{value}\" for pixel 2 (row 1, column 0): \
+                     expected an integer in 0..=9"
+                )
+            );
+        }
+    }
+
+    #[test]
+    fn data_after_the_raster_is_an_error() {
+        let p5 = [b"P5\n5 4\n255\n".to_vec(), vec![200; 20]].concat();
+        assert_eq!(decode_image(&p5, "m.pgm").unwrap().raw, vec![200; 20]);
+        let extra = [p5, vec![0; 30]].concat();
+        assert_eq!(
+            pgm_error(&extra),
+            "m.pgm: byte 31: wrong dimensions: pixels: 30 bytes after the 5 x 4 x 1 = 20 bytes \
+             of pixel data"
+        );
+        // The separator after maxval is the `\r`; the `\n` was taken for the first pixel.
+        let crlf = [b"P5\r\n5 4\r\n255\r\n".to_vec(), vec![200; 20]].concat();
+        assert_eq!(
+            pgm_error(&crlf),
+            "m.pgm: byte 33: wrong dimensions: pixels: 1 byte after the 5 x 4 x 1 = 20 bytes of \
+             pixel data; a header ending in CRLF (`\\r\\n`) gives exactly one: its `\\n` is \
+             read as the first pixel, shifting the raster by one byte"
+        );
+        let p16 = [b"P5\n1 1\n65535\n".to_vec(), vec![1, 2, 3]].concat();
+        assert_eq!(
+            pgm_error(&p16),
+            "m.pgm: byte 15: wrong dimensions: pixels: 1 byte after the 1 x 1 x 2 = 2 bytes of \
+             pixel data; a header ending in CRLF (`\\r\\n`) gives exactly one: its `\\n` is \
+             read as the first pixel, shifting the raster by one byte"
+        );
+
+        // P2: trailing whitespace and comments are fine, more values are not.
+        let p2 = decode_image(b"P2\n2 1\n9\n1 2 \r\n\n# end\n", "m.pgm").unwrap();
+        assert_eq!(p2.raw, vec![1, 2]);
+        assert_eq!(
+            pgm_error(b"P2\n2 1\n9\n1 2 3 # c\n 4\n"),
+            "m.pgm: byte 13: wrong dimensions: pixels: 2 more values after the 2 x 1 = 2 pixels"
+        );
+        assert_eq!(
+            pgm_error(b"P2\n2 1\n9\n1 2\n3"),
+            "m.pgm: byte 13: wrong dimensions: pixels: 1 more value after the 2 x 1 = 2 pixels"
+        );
+    }
+
+    fn png_error(bytes: &[u8]) -> String {
+        decode_image(bytes, "m.png").unwrap_err().to_string()
+    }
+
+    /// A chunk of `ty` and `data` with its length and CRC.
+    fn chunk(ty: &[u8; 4], data: &[u8]) -> Vec<u8> {
+        let body = [&ty[..], data].concat();
+        let crc = crate::formats::rpm::crc32(&body);
+        [
+            &(data.len() as u32).to_be_bytes()[..],
+            &body,
+            &crc.to_be_bytes(),
+        ]
+        .concat()
+    }
+
+    #[test]
+    fn png_errors_say_the_chunk_and_the_decoders_message() {
+        // 8 signature bytes, IHDR at 8 (33 bytes in all), IDAT at 33.
+        let good = png_claiming(4, 4);
+        assert_eq!(&good[37..41], b"IDAT");
+        let junk_first = [&good[..8], &chunk(b"junk", &[]), &good[8..]].concat();
+        assert_eq!(
+            png_error(&junk_first),
+            "m.png: byte 8: bad value \"junk\" for PNG data: cannot decode PNG: junk chunk \
+             appeared before IHDR chunk"
+        );
+        let idat_end = 33 + 12 + u32::from_be_bytes(good[33..37].try_into().unwrap()) as usize;
+        let mut bad_zlib = good.clone();
+        bad_zlib[41] ^= 0xff; // the first byte of IDAT data
+        assert_eq!(
+            png_error(&bad_zlib),
+            "m.png: byte 33: bad value \"IDAT\" for PNG data: cannot decode PNG: Corrupt deflate \
+             stream. BadZlibHeader"
+        );
+        let mut bad_crc = good.clone();
+        bad_crc[idat_end - 1] ^= 0xff;
+        let e = png_error(&bad_crc);
+        assert!(
+            e.starts_with(
+                "m.png: byte 33: bad value \"IDAT\" for PNG data: cannot decode PNG: CRC error: \
+                 expected 0x"
+            ) && e.ends_with(" while decoding IDAT chunk."),
+            "{e}"
+        );
+        let mut bad_sig = good.clone();
+        bad_sig[7] = b'x';
+        assert_eq!(
+            png_error(&bad_sig),
+            "m.png: byte 0: bad value \"\\\\x89PNG\\\\r\\\\n\\\\x1ax\" for PNG data: cannot decode \
+             PNG: Invalid PNG signature."
+        );
+        // The file ends inside the IDAT chunk.
+        assert_eq!(
+            png_error(&good[..50]),
+            "m.png: byte 50: truncated file: PNG data: cannot decode PNG: unexpected end of file"
+        );
+        // The header says 5 rows, the image data holds 4: the stream itself is well formed.
+        let tall = png_claiming(4, 5);
+        let idat_end = 33 + 12 + u32::from_be_bytes(tall[33..37].try_into().unwrap()) as usize;
+        assert_eq!(
+            png_error(&tall),
+            format!(
+                "m.png: byte {idat_end}: wrong dimensions: PNG data: cannot decode PNG: IDAT or \
+                 fDAT chunk does not have enough data for image."
+            )
+        );
     }
 
     #[test]
