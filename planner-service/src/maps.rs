@@ -67,11 +67,14 @@ pub fn load_map_file(path: &Path, opts: &LoadOptions) -> anyhow::Result<RiskGrid
         MapFormat::Rpm => rpm::parse(&bytes, &name, opts)?,
         MapFormat::Nav2 => {
             let dir = path.parent().map(Path::to_path_buf).unwrap_or_default();
-            nav2::parse(&bytes, &name, opts, |image| {
+            let map = nav2::parse(&bytes, &name, opts, |image| {
                 let p = resolve_image(&dir, image);
                 std::fs::read(&p).map_err(|e| format!("cannot read {}: {e}", p.display()))
-            })?
-            .grid
+            })?;
+            for w in &map.meta.warnings {
+                tracing::warn!("{w}");
+            }
+            map.grid
         }
     };
     tracing::debug!(

@@ -954,3 +954,29 @@ fn unused_options_are_warned_about_and_a_directory_is_not_a_map() {
         "{e}"
     );
 }
+
+/// A misspelled key of a Nav2 YAML is not an error (Nav2 ignores unknown keys too) but the
+/// run says so, with the key it probably meant.
+#[test]
+fn a_misspelled_nav2_key_is_named_in_a_warning() {
+    let s = Scratch::new();
+    let grid = RiskGrid::new(3, 1, 0.5, 0.01, vec![0.2, 0.3, 0.4]).unwrap();
+    let files = nav2::write(&grid, "m.pgm", nav2::WriteMode::Scale);
+    let yaml = files.yaml.clone() + "negat: 1\n";
+    let y = s.file("m.yaml", yaml);
+    s.file("m.pgm", &files.pgm);
+    let o = run(&[
+        "--map",
+        y.to_str().unwrap(),
+        "--start",
+        "0,0",
+        "--goal",
+        "2,0",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let e = stderr(&o);
+    assert!(
+        e.contains("unknown key `negat` is ignored (Nav2 ignores it too); did you mean `negate`?"),
+        "{e}"
+    );
+}
