@@ -206,6 +206,14 @@ fn movingai_map_malformed() {
         assert!(matches!(e, FormatError::BadOption { .. }), "{s}");
         assert!(s.starts_with("m.map: invalid option uniform risk"), "{s}");
     }
+    let o = LoadOptions {
+        uniform_risk: 0.999_999_99,
+        ..opts()
+    };
+    assert_eq!(
+        msg(movingai::parse_map(SMALL_MAP.as_bytes(), "m.map", &o)).1,
+        "m.map: invalid option uniform risk: 0.99999999 rounds to 1 (no-fly) in the map's 32-bit cells: at most 0.99999994"
+    );
     // Trailing blank lines and a missing final newline are fine.
     for ok in [
         "type octile\nheight 1\nwidth 2\nmap\n..",

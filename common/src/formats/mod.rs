@@ -146,7 +146,14 @@ impl LoadOptions {
             Err(FormatError::BadOption {
                 file: file.to_string(),
                 option: "uniform risk".into(),
-                detail: format!("{r} must be a number in (0, 1) (1 and above is no-fly)"),
+                detail: if r < 1.0 && (r as f32) >= 1.0 {
+                    format!(
+                        "{r} rounds to 1 (no-fly) in the map's 32-bit cells: at most {}",
+                        f32::next_down(1.0)
+                    )
+                } else {
+                    format!("{r} must be a number in (0, 1) (1 and above is no-fly)")
+                },
             })
         }
     }
