@@ -1050,6 +1050,28 @@ fn rpm_reserved_bytes_must_be_zero() {
 }
 
 #[test]
+fn rpm_geo_fields_without_the_geo_flag_must_be_zero() {
+    let g = RiskGrid::new(3, 2, 1.0, 0.01, vec![0.1, 0.2, 0.3, 0.4, 0.5, 0.6]).unwrap();
+    let good = rpm::write(&g);
+    assert_eq!(good[10] & 1, 0, "no geo-reference");
+    for (at, v, field) in [
+        (36, 45.07, "geo latitude"),
+        (44, 7.68, "geo longitude"),
+        (52, -0.0, "geo height"),
+    ] {
+        let mut b = good.clone();
+        b[at..at + 8].copy_from_slice(&f64::to_le_bytes(v));
+        let s = msg(rpm::parse(&seal(b), "t.rpm", &opts())).1;
+        assert_eq!(
+            s,
+            format!(
+                "t.rpm: byte {at}: bad value \"{v}\" for {field}: must be 0 when the flags (byte 10) say the map has no geo-reference"
+            )
+        );
+    }
+}
+
+#[test]
 fn rpm_bad_cell_size_and_r_min_name_their_byte() {
     let g = RiskGrid::new(3, 2, 1.0, 0.01, vec![0.1, 0.2, 0.3, 0.4, 0.5, 0.6]).unwrap();
     let good = rpm::write(&g);

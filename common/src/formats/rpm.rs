@@ -343,6 +343,23 @@ pub fn parse(bytes: &[u8], file: &str, opts: &LoadOptions) -> Result<RiskGrid, F
             height_m: geo_h,
         })
     } else {
+        // "0 when absent": a position without the flag was written by something that meant
+        // one, and dropping it would put the map nowhere without a word.
+        if let Some((at, field, v)) = [
+            (36, "geo latitude", lat),
+            (44, "geo longitude", lon),
+            (52, "geo height", geo_h),
+        ]
+        .into_iter()
+        .find(|&(_, _, v)| v.to_bits() != 0)
+        {
+            return Err(r.bad(
+                at,
+                field,
+                v.to_string(),
+                "must be 0 when the flags (byte 10) say the map has no geo-reference",
+            ));
+        }
         None
     };
     let r_min = match opts.r_min {
