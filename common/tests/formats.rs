@@ -719,6 +719,29 @@ fn nav2_unknown_keys_warn_with_the_closest_known_key() {
             format!("m.yaml: line 12: unknown key `sizes` {hint}"),
         ]
     );
+    // A misspelled required key: the "missing" error points at the line that misspells it.
+    let yaml = "image: m.pgm
+resolutoin: 0.5
+origin: [0, 0, 0]
+occupied_thresh: 0.65
+free_thresh: 0.196
+";
+    assert_eq!(
+        nav2::parse_yaml(yaml.as_bytes(), "m.yaml")
+            .unwrap_err()
+            .to_string(),
+        "m.yaml: line 6: bad header: resolution: missing (line 2 has `resolutoin`: a misspelling?)"
+    );
+    let yaml = "image: m.pgm
+origin: [0, 0, 0]
+sizes: 2
+";
+    assert_eq!(
+        nav2::parse_yaml(yaml.as_bytes(), "m.yaml")
+            .unwrap_err()
+            .to_string(),
+        "m.yaml: line 4: bad header: resolution: missing"
+    );
 }
 
 #[test]

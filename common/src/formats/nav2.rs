@@ -108,6 +108,16 @@ const KNOWN_KEYS: [&str; 10] = [
 /// the nearest within two edits (case aside), else one it begins or that begins it
 /// (`origin_x`, `occupied`), so that a truncated or extended key is caught too.
 fn unknown_key_warning(file: &str, line: usize, key: &str) -> String {
+    let mut w =
+        format!("{file}: line {line}: unknown key `{key}` is ignored (Nav2 ignores it too)");
+    if let Some(k) = likely_key(key) {
+        let _ = write!(w, "; did you mean `{k}`?");
+    }
+    w
+}
+
+/// The known key that `key` most likely misspells (see [`unknown_key_warning`]).
+fn likely_key(key: &str) -> Option<&'static str> {
     let lower = key.to_ascii_lowercase();
     let score = |known: &str| {
         let d = edit_distance(&lower, known);
@@ -119,16 +129,11 @@ fn unknown_key_warning(file: &str, line: usize, key: &str) -> String {
             None
         }
     };
-    let best = KNOWN_KEYS
+    KNOWN_KEYS
         .iter()
         .filter_map(|&k| score(k).map(|s| (s, k)))
-        .min_by_key(|&(s, _)| s);
-    let mut w =
-        format!("{file}: line {line}: unknown key `{key}` is ignored (Nav2 ignores it too)");
-    if let Some((_, k)) = best {
-        let _ = write!(w, "; did you mean `{k}`?");
-    }
-    w
+        .min_by_key(|&(s, _)| s)
+        .map(|(_, k)| k)
 }
 
 /// Levenshtein distance over characters.
@@ -222,7 +227,21 @@ pub fn parse_yaml(bytes: &[u8], file: &str) -> Result<Nav2Meta, FormatError> {
             .find(|(s, _, _)| s == k)
             .map(|(_, n, v)| (*n, v.as_str()))
     };
-    let required = |k: &str| get(k).ok_or_else(|| bad_header(last, k, "missing".into()));
+    // A missing key that an unknown key of the file misspells is named with it: `resolutoin`
+    // on line 3 is the likelier fault than a file without a resolution.
+    let required = |k: &str| {
+        get(k).ok_or_else(|| {
+            let typo = seen
+                .iter()
+                .filter(|(s, _, _)| !KNOWN_KEYS.contains(&s.as_str()))
+                .find(|(s, _, _)| likely_key(s) == Some(k));
+            let detail = match typo {
+                Some((s, n, _)) => format!("missing (line {n} has `{s}`: a misspelling?)"),
+                None => "missing".into(),
+            };
+            bad_header(last, k, detail)
+        })
+    };
     let float = |k: &str, n: usize, v: &str| -> Result<f64, FormatError> {
         match unquote(v).parse::<f64>() {
             Ok(x) if x.is_finite() => Ok(x),
