@@ -426,8 +426,8 @@ fn render(grid: &RiskGrid, p: &Planned, cfg: &Config, args: &PlanArgs) -> anyhow
 /// One batch query: its 1-based line and endpoints, or why the line is malformed.
 type Query = (usize, Result<((i64, i64), (i64, i64)), String>);
 
-/// Parses a queries file: `sx,sy,gx,gy` per line, `#` comments, blank lines skipped.
-/// Query lines of a batch file. Each line stands alone: one that is not UTF-8 text or not four
+/// Parses a queries file: `sx,sy,gx,gy` per line, `#` comments, blank lines skipped. Each
+/// line stands alone: one that is not UTF-8 text or not four
 /// numbers is an error on its line, and the others are still planned. A leading UTF-8
 /// byte-order mark (spreadsheets on Windows write one) is skipped.
 fn parse_queries(bytes: &[u8], file: &str) -> Vec<Query> {
