@@ -55,7 +55,7 @@ use std::path::{Path, PathBuf};
 use anyhow::{Context, bail};
 use common::formats::{LoadOptions, asc, nav2, rpm};
 use common::geo::GeoRef;
-use common::grid::RiskGrid;
+use common::grid::{MAX_CELL_SIZE_M, MIN_CELL_SIZE_M, RiskGrid};
 use common::riskmodel::layers::{
     LandUseOverride, LandUseTable, OsmOptions, apply_density_raster, apply_table_polygons,
     paint_osm, paint_zones, shape_for_bounds,
@@ -259,8 +259,49 @@ impl BuildInputs {
         if !(cs.is_finite() && cs > 0.0) {
             bail!("--cell-size-m / cell_size_m: must be a positive number of metres, got {cs}");
         }
+        if !(MIN_CELL_SIZE_M..=MAX_CELL_SIZE_M).contains(&cs) {
+            bail!(
+                "--cell-size-m / cell_size_m: {cs:e} m is outside the supported range \
+                 [{MIN_CELL_SIZE_M} m, {MAX_CELL_SIZE_M} m]"
+            );
+        }
         Ok(cs)
     }
+}
+
+/// Cells the builder accepts. It holds about 22 bytes a cell (land use, density, sheltering,
+/// building height, no-fly mark, the risk-costs), so 2^27 cells take about 3 GB; larger maps
+/// ran machines out of memory and aborted. A larger cell size makes them fit.
+const MAX_BUILD_CELLS: u64 = 1 << 27;
+/// Longest side of a built map (see [`build_world`]).
+const MAX_BUILD_EXTENT_M: f64 = 1.0e6;
+
+/// The size limits of a map to build, checked before its layers are allocated.
+fn check_build_size(shape: &GridShape) -> anyhow::Result<()> {
+    let cells = shape.width as u64 * shape.height as u64;
+    let (w_m, h_m) = (
+        shape.width as f64 * shape.cell_size_m,
+        shape.height as f64 * shape.cell_size_m,
+    );
+    if w_m.max(h_m) > MAX_BUILD_EXTENT_M {
+        bail!(
+            "the map of {:.0} x {:.0} km is too large: at most {:.0} km a side fit one local plane",
+            w_m / 1e3,
+            h_m / 1e3,
+            MAX_BUILD_EXTENT_M / 1e3
+        );
+    }
+    if cells > MAX_BUILD_CELLS {
+        bail!(
+            "the map of {} x {} cells of {} m ({cells} cells, about {:.1} GB to build) is too \
+             large: at most {MAX_BUILD_CELLS} cells; use a larger --cell-size-m",
+            shape.width,
+            shape.height,
+            shape.cell_size_m,
+            cells as f64 * 22.0 / 1e9
+        );
+    }
+    Ok(())
 }
 
 /// Reads and validates a UAV profile file.
@@ -316,6 +357,13 @@ pub fn build_world(inp: &BuildInputs) -> anyhow::Result<(World, BuildReport)> {
             params: params.clone(),
         };
         report.base = format!("built-in city (seed {})", p.seed);
+        if p.width_m.is_finite() && p.height_m.is_finite() && p.width_m > 0.0 && p.height_m > 0.0 {
+            check_build_size(&GridShape::new(
+                (p.width_m / cs).ceil().min(u32::MAX as f64) as u32,
+                (p.height_m / cs).ceil().min(u32::MAX as f64) as u32,
+                cs,
+            ))?;
+        }
         let mut w = city::try_builtin_city(&p)?;
         if !cfg.land_use.is_empty() {
             w.layers.derive_from_land_use(&table);
@@ -347,17 +395,29 @@ pub fn build_world(inp: &BuildInputs) -> anyhow::Result<(World, BuildReport)> {
                 let b = d.extent().with_context(|| {
                     format!("{name}: no <bounds> and no features: the map extent is unknown")
                 })?;
+                // The map is a plane tangent at its south-west corner: it stands for the
+                // ground over a region, not over a continent, where the box's corners would
+                // wrap around and give a map of one column.
+                let mid = (0.5 * (b.min_lat + b.max_lat)).to_radians().cos();
+                let span_m =
+                    111_320.0 * (b.max_lat - b.min_lat).max((b.max_lon - b.min_lon) * mid.max(0.0));
+                if span_m > MAX_BUILD_EXTENT_M {
+                    bail!(
+                        "{name}: the map extent ({:.4}..{:.4} N, {:.4}..{:.4} E) spans about {:.0} km; \
+                         at most {:.0} km fit one local plane",
+                        b.min_lat,
+                        b.max_lat,
+                        b.min_lon,
+                        b.max_lon,
+                        span_m / 1e3,
+                        MAX_BUILD_EXTENT_M / 1e3
+                    );
+                }
                 shape_for_bounds(&b, cs)
             }
             (None, None) => unreachable!("handled above"),
         };
-        if (shape.width as u64) * (shape.height as u64) > (1u64 << 31) {
-            bail!(
-                "the map of {} x {} cells is too large; use a larger --cell-size-m",
-                shape.width,
-                shape.height
-            );
-        }
+        check_build_size(&shape)?;
         report.base = format!(
             "{} x {} cells of {cs} m at {:.6}, {:.6}",
             shape.width, shape.height, geo.lat_deg, geo.lon_deg
@@ -467,6 +527,12 @@ pub fn build_world(inp: &BuildInputs) -> anyhow::Result<(World, BuildReport)> {
     let mut zone_files: Vec<PathBuf> = cfg.geozones.files.iter().map(|p| inp.rel(p)).collect();
     zone_files.extend(inp.geozones.iter().cloned());
     let ground = cfg.ground_amsl_m.unwrap_or(0.0);
+    if !ground.is_finite() {
+        bail!(
+            "{}: field `ground_amsl_m`: must be a finite number of metres, got {ground}",
+            inp.config_name
+        );
+    }
     for zf in &zone_files {
         let name = zf.display().to_string();
         let zones = geozones::parse_geozones(&read_text(zf)?, &name)?;

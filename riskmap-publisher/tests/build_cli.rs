@@ -300,6 +300,63 @@ fn bad_inputs_are_clear_errors() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("x.rpm");
     let out_s = p(&out);
+    // Sizes the builder cannot hold or the risk grid refuses: a clear error before any
+    // layer is allocated (they used to abort on the allocation, or panic at the end).
+    fails_with(
+        &run(&[
+            "build",
+            "--osm",
+            p(&real(OSM)),
+            "--cell-size-m",
+            "1e6",
+            "--out",
+            out_s,
+        ]),
+        &[
+            "--cell-size-m",
+            "1e6 m is outside the supported range [0.001 m, 100000 m]",
+        ],
+    );
+    fails_with(
+        &run(&[
+            "build",
+            "--osm",
+            p(&real(OSM)),
+            "--cell-size-m",
+            "0.01",
+            "--out",
+            out_s,
+        ]),
+        &["cells of 0.01 m", "is too large: at most 134217728 cells"],
+    );
+    let big = dir.path().join("big.toml");
+    std::fs::write(&big, "[city]\nwidth_m = 200000.0\nheight_m = 200000.0\n").unwrap();
+    fails_with(
+        &run(&["build", "--config", p(&big), "--out", out_s]),
+        &[
+            "the map of 40000 x 40000 cells of 5 m",
+            "at most 134217728 cells",
+        ],
+    );
+    let world = dir.path().join("world.osm");
+    std::fs::write(
+        &world,
+        "<osm version=\"0.6\">\n<bounds minlat=\"-80\" minlon=\"-170\" maxlat=\"80\" maxlon=\"170\"/>\n</osm>\n",
+    )
+    .unwrap();
+    fails_with(
+        &run(&["build", "--osm", p(&world), "--out", out_s]),
+        &[
+            "world.osm: the map extent",
+            "at most 1000 km fit one local plane",
+        ],
+    );
+    let nan = dir.path().join("nan.toml");
+    std::fs::write(&nan, "ground_amsl_m = nan\n").unwrap();
+    fails_with(
+        &run(&["build", "--config", p(&nan), "--out", out_s]),
+        &["nan.toml: field `ground_amsl_m`: must be a finite number of metres, got NaN"],
+    );
     // Malformed XML.
     let text = std::fs::read_to_string(real(OSM)).unwrap();
     let bad_osm = dir.path().join("bad.osm");

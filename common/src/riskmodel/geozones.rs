@@ -306,6 +306,9 @@ fn ed269_zone(z: &Value, path: &str, source: &str) -> Result<GeoZone, InputError
             upper_ref: vref(g, "upperVerticalReference", &gp, source)?,
             shapes: shapes(hp, &format!("{gp}.horizontalProjection"), source)?,
         });
+        if let Some(z) = zones.last() {
+            check_limits(z, &gp, source)?;
+        }
     }
     // Merge volumes with identical limits back into one zone.
     let mut first = zones.remove(0);
@@ -372,11 +375,27 @@ fn geojson_feature(f: &Value, path: &str, source: &str) -> Result<GeoZone, Input
         zone.lower_m = limit(&props, "lower_m", &pp, source)?;
         zone.upper_m = limit(&props, "upper_m", &pp, source)?;
     }
+    check_limits(&zone, path, source)?;
     Ok(zone)
+}
+
+/// A zone whose lower limit lies above its upper one (in the same datum) covers no height:
+/// applying it would silently drop a no-fly area that its author meant, so it is an error.
+fn check_limits(z: &GeoZone, path: &str, source: &str) -> Result<(), InputError> {
+    match (z.lower_m, z.upper_m) {
+        (Some(l), Some(u)) if z.lower_ref == z.upper_ref && l > u => Err(InputError::field(
+            source,
+            path.to_string(),
+            format!("lower limit {l} m lies above upper limit {u} m"),
+        )),
+        _ => Ok(()),
+    }
 }
 
 /// Parses a geozone document in any of the supported forms.
 pub fn parse_geozones(text: &str, source: &str) -> Result<Vec<GeoZone>, InputError> {
+    // Editors on Windows save a byte-order mark, which is no JSON.
+    let text = text.strip_prefix('\u{feff}').unwrap_or(text);
     let doc: Value = serde_json::from_str(text)
         .map_err(|e| InputError::syntax(source, e.line(), e.column(), e.to_string()))?;
     let list = |key: &str| doc.get(key).and_then(Value::as_array);
@@ -437,6 +456,28 @@ mod tests {
          "upperLimit": "400", "upperVerticalReference": "AGL",
          "horizontalProjection": {"type": "Circle", "center": [6.1, 49.6], "radius": 500}}]}
     ]}"#;
+
+    #[test]
+    fn a_zone_with_its_lower_limit_above_its_upper_is_an_error() {
+        let gj = r#"{"type": "FeatureCollection", "features": [{"type": "Feature",
+          "properties": {"id": "Z", "lower_m": 200, "upper_m": 100},
+          "geometry": {"type": "Polygon", "coordinates": [[[7, 45], [7.001, 45], [7.001, 45.001], [7, 45]]]}}]}"#;
+        assert_eq!(
+            parse_geozones(gj, "z.geojson").unwrap_err().to_string(),
+            "z.geojson: field `features[0]`: lower limit 200 m lies above upper limit 100 m"
+        );
+        let ok = gj.replace("\"lower_m\": 200", "\"lower_m\": 50");
+        assert_eq!(parse_geozones(&ok, "z.geojson").unwrap().len(), 1);
+        // A byte-order mark before the JSON is skipped.
+        let bom = format!("\u{feff}{ok}");
+        assert_eq!(parse_geozones(&bom, "z.geojson").unwrap().len(), 1);
+        let ed = ED269_FEATURES.replace("\"lowerLimit\": 0", "\"lowerLimit\": 500");
+        let e = parse_geozones(&ed, "lux.json").unwrap_err().to_string();
+        assert!(
+            e.contains("lower limit 152.4 m lies above upper limit 121.92"),
+            "{e}"
+        );
+    }
 
     #[test]
     fn ed269_features_wrapper_and_feet() {

@@ -23,7 +23,7 @@ use super::population::{DensityRaster, PopGroup, PopulationTable, RasterCrs, Tim
 use super::profile::UavProfile;
 use super::raster::{Fill, GridShape, Polygon, fill_polygon};
 use crate::geo::{GeoRef, LatLon};
-use crate::grid::{Point, RiskGrid};
+use crate::grid::{MAX_CELL_SIZE_M, MIN_CELL_SIZE_M, Point, RiskGrid};
 
 /// What is on the ground in a cell.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize)]
@@ -812,6 +812,16 @@ impl World {
         if (s.width as u64) * (s.height as u64) > (1u64 << 31) {
             return Err(InputError::field(source, "grid", "more than 2^31 cells"));
         }
+        if !(MIN_CELL_SIZE_M..=MAX_CELL_SIZE_M).contains(&s.cell_size_m) {
+            return Err(InputError::field(
+                source,
+                "cell_size_m",
+                format!(
+                    "{:e} m is outside the supported range [{MIN_CELL_SIZE_M} m, {MAX_CELL_SIZE_M} m]",
+                    s.cell_size_m
+                ),
+            ));
+        }
         self.profile.validate(source)?;
         self.params.validate(source)?;
         if !(self.hour.is_finite() && (0.0..24.0).contains(&self.hour)) {
@@ -922,6 +932,13 @@ mod tests {
                 .unwrap_err()
                 .to_string()
                 .contains("mass_kg")
+        );
+        // A cell size the risk grid refuses is refused here, before the map is computed.
+        let mut w = small_world();
+        w.layers.shape.cell_size_m = 1e6;
+        assert_eq!(
+            w.validate("c.toml").unwrap_err().to_string(),
+            "c.toml: field `cell_size_m`: 1e6 m is outside the supported range [0.001 m, 100000 m]"
         );
     }
 

@@ -220,12 +220,40 @@ pub fn parse_osm(text: &str, source: &str) -> Result<OsmData, InputError> {
         };
         match el.tag_name().name() {
             "bounds" => {
-                out.bounds = Some(LatLonBox {
+                let b = LatLonBox {
                     min_lat: attr_f64(el, "minlat", source, &doc)?,
                     min_lon: attr_f64(el, "minlon", source, &doc)?,
                     max_lat: attr_f64(el, "maxlat", source, &doc)?,
                     max_lon: attr_f64(el, "maxlon", source, &doc)?,
-                });
+                };
+                // The bounds decide the map's extent: an impossible box would give a map of
+                // one cell or of a billion, silently.
+                let problem = if !(-90.0..=90.0).contains(&b.min_lat)
+                    || !(-90.0..=90.0).contains(&b.max_lat)
+                {
+                    Some("minlat/maxlat must be in [-90, 90]")
+                } else if !(-180.0..=180.0).contains(&b.min_lon)
+                    || !(-180.0..=180.0).contains(&b.max_lon)
+                {
+                    Some("minlon/maxlon must be in [-180, 180]")
+                } else if b.min_lat > b.max_lat || b.min_lon > b.max_lon {
+                    Some("minlat must not exceed maxlat, nor minlon maxlon")
+                } else {
+                    None
+                };
+                if let Some(why) = problem {
+                    let pos = doc.text_pos_at(el.range().start);
+                    return Err(InputError::syntax(
+                        source,
+                        pos.row as usize,
+                        pos.col as usize,
+                        format!(
+                            "<bounds minlat={} minlon={} maxlat={} maxlon={}>: {why}",
+                            b.min_lat, b.min_lon, b.max_lat, b.max_lon
+                        ),
+                    ));
+                }
+                out.bounds = Some(b);
             }
             "node" => {
                 let lat = attr_f64(el, "lat", source, &doc)?;
@@ -432,6 +460,32 @@ mod tests {
         assert!(d.warnings.iter().any(|w| w.contains("w12")));
         assert!(d.warnings.iter().any(|w| w.contains("w13")));
         assert_eq!(d.extent().unwrap().max_lon, 7.001);
+    }
+
+    #[test]
+    fn impossible_bounds_are_an_error_naming_the_line() {
+        for (bounds, why) in [
+            (
+                r#"minlat="45.001" minlon="7.0" maxlat="45.0" maxlon="7.001""#,
+                "minlat must not exceed maxlat, nor minlon maxlon",
+            ),
+            (
+                r#"minlat="45.0" minlon="7.0" maxlat="100" maxlon="7.001""#,
+                "minlat/maxlat must be in [-90, 90]",
+            ),
+            (
+                r#"minlat="45.0" minlon="-181" maxlat="45.001" maxlon="7.001""#,
+                "minlon/maxlon must be in [-180, 180]",
+            ),
+        ] {
+            let text = SMALL.replace(
+                r#"minlat="45.0" minlon="7.0" maxlat="45.001" maxlon="7.001""#,
+                bounds,
+            );
+            let e = parse_osm(&text, "b.osm").unwrap_err().to_string();
+            assert!(e.starts_with("b.osm: line 3, column 3: <bounds "), "{e}");
+            assert!(e.ends_with(why), "{e}");
+        }
     }
 
     #[test]

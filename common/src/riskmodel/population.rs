@@ -118,6 +118,8 @@ impl DensityRaster {
         source: &str,
         unit: DensityUnit,
     ) -> Result<Self, InputError> {
+        // Editors on Windows save a byte-order mark; it is not part of the first key.
+        let text = text.strip_prefix('\u{feff}').unwrap_or(text);
         let mut header: BTreeMap<String, (f64, usize)> = BTreeMap::new();
         let mut lines = text.lines().enumerate().peekable();
         while let Some(&(ln, line)) = lines.peek() {
@@ -126,10 +128,43 @@ impl DensityRaster {
                 lines.next();
                 continue;
             };
-            if !key.chars().next().is_some_and(|c| c.is_ascii_alphabetic()) {
+            // The header ends at the first line that starts with a number (`nan` and `inf`
+            // included: a data row may start with no-data).
+            if !key.chars().next().is_some_and(|c| c.is_ascii_alphabetic())
+                || key.parse::<f64>().is_ok()
+            {
                 break;
             }
             let key = key.to_ascii_lowercase();
+            const KEYS: [&str; 8] = [
+                "ncols",
+                "nrows",
+                "xllcorner",
+                "xllcenter",
+                "yllcorner",
+                "yllcenter",
+                "cellsize",
+                "nodata_value",
+            ];
+            if !KEYS.contains(&key.as_str()) {
+                return Err(InputError::syntax(
+                    source,
+                    ln + 1,
+                    1,
+                    format!(
+                        "unknown header `{key}`: expected one of {}",
+                        KEYS.join(", ")
+                    ),
+                ));
+            }
+            if let Some(&(_, first)) = header.get(&key) {
+                return Err(InputError::syntax(
+                    source,
+                    ln + 1,
+                    1,
+                    format!("header `{key}` repeated (first on line {first})"),
+                ));
+            }
             let val = it.next().ok_or_else(|| {
                 InputError::syntax(source, ln + 1, 1, format!("header `{key}` without a value"))
             })?;
@@ -198,11 +233,32 @@ impl DensityRaster {
         // header: a short file announcing a huge grid must fail on its data, not abort.
         let mut values = Vec::with_capacity((ncols * nrows).min(text.len() / 2 + 1));
         for (ln, line) in lines {
+            // One grid row per line, as GIS tools write them: a line of another length means
+            // the header does not fit the data, which read as one stream would shift silently.
+            let got = line.split_whitespace().count();
+            if got != 0 && got != ncols {
+                return Err(InputError::syntax(
+                    source,
+                    ln + 1,
+                    1,
+                    format!("{got} values on this row, the header says ncols {ncols}"),
+                ));
+            }
             for (col, tok) in line.split_whitespace().enumerate() {
                 let v: f64 = tok.parse().map_err(|_| {
                     InputError::syntax(source, ln + 1, col + 1, format!("not a number: {tok:?}"))
                 })?;
-                if nodata == Some(v) || !v.is_finite() {
+                if v.is_infinite() {
+                    return Err(InputError::syntax(
+                        source,
+                        ln + 1,
+                        col + 1,
+                        format!(
+                            "infinite population density {tok:?} (no-data is NaN or NODATA_value)"
+                        ),
+                    ));
+                }
+                if nodata == Some(v) || v.is_nan() {
                     values.push(f64::NAN);
                 } else if v < 0.0 {
                     return Err(InputError::syntax(
@@ -581,6 +637,41 @@ mod tests {
         .unwrap();
         assert_eq!(r.west, 10.0);
         assert_eq!(r.sample(10.1, 20.9), Some(1e-4));
+    }
+
+    #[test]
+    fn esri_ascii_rows_headers_and_infinities() {
+        let err = |text: &str| {
+            DensityRaster::from_esri_ascii(text, "p.asc", DensityUnit::PerKm2)
+                .unwrap_err()
+                .to_string()
+        };
+        assert_eq!(
+            err(&ASC.replace("1 2 3\n4 -9999 6", "1 2 3 4\n-9999 6")),
+            "p.asc: line 7, column 1: 4 values on this row, the header says ncols 3"
+        );
+        assert_eq!(
+            err(&ASC.replace("4 -9999 6", "4 inf 6")),
+            "p.asc: line 8, column 2: infinite population density \"inf\" (no-data is NaN or NODATA_value)"
+        );
+        assert_eq!(
+            err(&ASC.replace("NODATA_value", "NODATA_valu")),
+            "p.asc: line 6, column 1: unknown header `nodata_valu`: expected one of ncols, nrows, \
+             xllcorner, xllcenter, yllcorner, yllcenter, cellsize, nodata_value"
+        );
+        assert_eq!(
+            err(&ASC.replace("cellsize 0.5\n", "cellsize 0.5\nncols 3\n")),
+            "p.asc: line 6, column 1: header `ncols` repeated (first on line 1)"
+        );
+        // A data row that starts with NaN is data, and a byte-order mark is skipped.
+        let r = DensityRaster::from_esri_ascii(
+            &format!("\u{feff}{}", ASC.replace("1 2 3", "nan 2 3")),
+            "p.asc",
+            DensityUnit::PerKm2,
+        )
+        .unwrap();
+        assert_eq!(r.sample(10.1, 20.9), None);
+        assert_eq!(r.sample(11.4, 20.1), Some(6e-6));
     }
 
     #[test]
