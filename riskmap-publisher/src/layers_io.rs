@@ -69,11 +69,32 @@ use common::riskmodel::{
 use serde::Deserialize;
 
 /// `profile = "file.toml"` or an inline table.
-#[derive(Debug, Clone, Deserialize)]
-#[serde(untagged)]
+#[derive(Debug, Clone)]
 pub enum ProfileRef {
     Path(PathBuf),
     Inline(UavProfile),
+}
+
+impl<'de> Deserialize<'de> for ProfileRef {
+    /// Chosen by the value's type, a string or a table, so that a misspelled key of an inline
+    /// table is reported as that key (an untagged enum only says that no variant matched).
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        struct Either;
+        impl<'de> serde::de::Visitor<'de> for Either {
+            type Value = ProfileRef;
+            fn expecting(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+                f.write_str("a profile file name or an inline profile table")
+            }
+            fn visit_str<E: serde::de::Error>(self, s: &str) -> Result<ProfileRef, E> {
+                Ok(ProfileRef::Path(PathBuf::from(s)))
+            }
+            fn visit_map<A: serde::de::MapAccess<'de>>(self, m: A) -> Result<ProfileRef, A::Error> {
+                UavProfile::deserialize(serde::de::value::MapAccessDeserializer::new(m))
+                    .map(ProfileRef::Inline)
+            }
+        }
+        d.deserialize_any(Either)
+    }
 }
 
 #[derive(Debug, Clone, Default, Deserialize)]
@@ -432,6 +453,22 @@ pub fn build_world(inp: &BuildInputs) -> anyhow::Result<(World, BuildReport)> {
                     .unwrap_or(d0.default_building_height_m),
                 level_height_m: cfg.osm.level_height_m.unwrap_or(d0.level_height_m),
             };
+            // These come from the config, not from the OSM file: say so (`paint_osm` checks
+            // them too, naming the file it paints).
+            for (f, v) in [
+                (
+                    "osm.default_building_height_m",
+                    opts.default_building_height_m,
+                ),
+                ("osm.level_height_m", opts.level_height_m),
+            ] {
+                if !(v.is_finite() && v > 0.0) {
+                    bail!(
+                        "{}: field `{f}`: must be a positive number of metres, got {v}",
+                        inp.config_name
+                    );
+                }
+            }
             let r = paint_osm(&mut layers, d, &opts, name)?;
             report.buildings = r.buildings;
             report.building_cells = r.building_cells;
@@ -651,6 +688,19 @@ mod tests {
         assert!(matches!(c.profile, Some(ProfileRef::Path(_))));
         assert_eq!(c.model.unwrap().altitude_m, 30.0);
         assert_eq!(c.land_use["park"].sheltering, Some(2.0));
+        // An inline profile: the misspelled key itself is named.
+        let e = BuildConfig::from_toml_str("[profile]\ndrag_coef = 0.3\n", "b.toml")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("drag_coef"), "{e}");
+        assert!(!e.contains("untagged"), "{e}");
+        let e = BuildConfig::from_toml_str("profile = 3\n", "b.toml")
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("a profile file name or an inline profile table"),
+            "{e}"
+        );
     }
 
     #[test]

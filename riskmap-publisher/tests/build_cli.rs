@@ -351,6 +351,22 @@ fn bad_inputs_are_clear_errors() {
             "at most 1000 km fit one local plane",
         ],
     );
+    let bh = dir.path().join("bh.toml");
+    std::fs::write(&bh, "[osm]\ndefault_building_height_m = -3.0\n").unwrap();
+    fails_with(
+        &run(&[
+            "build",
+            "--config",
+            p(&bh),
+            "--osm",
+            p(&real(OSM)),
+            "--out",
+            out_s,
+        ]),
+        &[
+            "bh.toml: field `osm.default_building_height_m`: must be a positive number of metres, got -3",
+        ],
+    );
     let nan = dir.path().join("nan.toml");
     std::fs::write(&nan, "ground_amsl_m = nan\n").unwrap();
     fails_with(

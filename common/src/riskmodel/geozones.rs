@@ -422,6 +422,18 @@ pub fn parse_geozones(text: &str, source: &str) -> Result<Vec<GeoZone>, InputErr
             upper_ref: VerticalRef::Agl,
             shapes: shapes(&doc, "geometry", source)?,
         }]),
+        // ED-269 documents have no GeoJSON `type`; one that is there but unknown is a typo,
+        // and reading the file as ED-269 would blame a field that was never meant as one.
+        Some(t) if list("UASZoneList").is_none() && list("GeoZones").is_none() => {
+            Err(InputError::field(
+                source,
+                "type",
+                format!(
+                    "unknown GeoJSON type {t:?}: expected FeatureCollection, Feature, Polygon or \
+                     MultiPolygon"
+                ),
+            ))
+        }
         _ => {
             let (key, zones) = if let Some(z) = list("UASZoneList") {
                 ("UASZoneList", z)
@@ -456,6 +468,16 @@ mod tests {
          "upperLimit": "400", "upperVerticalReference": "AGL",
          "horizontalProjection": {"type": "Circle", "center": [6.1, 49.6], "radius": 500}}]}
     ]}"#;
+
+    #[test]
+    fn a_misspelled_geojson_type_is_named() {
+        let gj = r#"{"type": "FeatureColection", "features": []}"#;
+        assert_eq!(
+            parse_geozones(gj, "z.geojson").unwrap_err().to_string(),
+            "z.geojson: field `type`: unknown GeoJSON type \"FeatureColection\": expected \
+             FeatureCollection, Feature, Polygon or MultiPolygon"
+        );
+    }
 
     #[test]
     fn a_zone_with_its_lower_limit_above_its_upper_is_an_error() {

@@ -308,7 +308,16 @@ impl DensityRaster {
             .colortype()
             .map_err(|e| terr("PhotometricInterpretation", e))?
         {
-            tiff::ColorType::Gray(_) => {}
+            tiff::ColorType::Gray(8 | 16 | 32 | 64) => {}
+            // The decoder hands other widths over as if they were whole bytes: a 7-bit band
+            // of floats would read as garbage densities.
+            tiff::ColorType::Gray(bits) => {
+                return Err(InputError::field(
+                    source,
+                    "BitsPerSample",
+                    format!("{bits} bits per sample: expected 8, 16, 32 or 64"),
+                ));
+            }
             other => {
                 return Err(InputError::field(
                     source,
@@ -323,18 +332,20 @@ impl DensityRaster {
         let tie = dec
             .get_tag_f64_vec(Tag::ModelTiepointTag)
             .map_err(|e| terr("ModelTiepointTag", e))?;
-        if scale.len() < 2 || !(scale[0] > 0.0 && scale[1] > 0.0) {
+        if scale.len() < 2
+            || !(scale[0] > 0.0 && scale[1] > 0.0 && scale[0].is_finite() && scale[1].is_finite())
+        {
             return Err(InputError::field(
                 source,
                 "ModelPixelScaleTag",
                 format!("expected positive [sx, sy, sz], got {scale:?}"),
             ));
         }
-        if tie.len() < 6 {
+        if tie.len() < 6 || !tie[..6].iter().all(|v| v.is_finite()) {
             return Err(InputError::field(
                 source,
                 "ModelTiepointTag",
-                format!("expected [i, j, k, x, y, z], got {tie:?}"),
+                format!("expected finite [i, j, k, x, y, z], got {tie:?}"),
             ));
         }
         let nodata: Option<f64> = match dec.get_tag_ascii_string(Tag::GdalNodata) {
@@ -365,7 +376,18 @@ impl DensityRaster {
         let f = unit.to_per_m2();
         let mut values = Vec::with_capacity(raw.len());
         for (i, v) in raw.into_iter().enumerate() {
-            if nodata == Some(v) || !v.is_finite() {
+            if v.is_infinite() {
+                return Err(InputError::field(
+                    source,
+                    "(image data)",
+                    format!(
+                        "infinite population density at row {}, column {} (no-data is NaN or GDAL_NODATA)",
+                        i / ncols,
+                        i % ncols
+                    ),
+                ));
+            }
+            if nodata == Some(v) || v.is_nan() {
                 values.push(f64::NAN);
             } else if v < 0.0 {
                 return Err(InputError::field(
@@ -745,6 +767,48 @@ mod tests {
         let e =
             DensityRaster::from_geotiff(&bytes[..40], "p.tif", DensityUnit::PerKm2).unwrap_err();
         assert!(e.to_string().starts_with("p.tif: field"), "{e}");
+    }
+
+    /// A 2 x 1 Gray32Float GeoTIFF with the given pixel scale and pixels.
+    fn small_geotiff(scale: [f64; 3], data: [f32; 2]) -> Vec<u8> {
+        use tiff::encoder::{TiffEncoder, colortype};
+        use tiff::tags::Tag;
+        let mut buf = std::io::Cursor::new(Vec::new());
+        {
+            let mut enc = TiffEncoder::new(&mut buf).unwrap();
+            let mut img = enc.new_image::<colortype::Gray32Float>(2, 1).unwrap();
+            img.encoder()
+                .write_tag(Tag::ModelPixelScaleTag, &scale[..])
+                .unwrap();
+            img.encoder()
+                .write_tag(
+                    Tag::ModelTiepointTag,
+                    &[0.0f64, 0.0, 0.0, 7.0, 45.0, 0.0][..],
+                )
+                .unwrap();
+            img.write_data(&data).unwrap();
+        }
+        buf.into_inner()
+    }
+
+    #[test]
+    fn geotiff_infinities_are_errors_not_no_data() {
+        let read = |b: &[u8]| DensityRaster::from_geotiff(b, "p.tif", DensityUnit::PerKm2);
+        assert!(read(&small_geotiff([0.001, 0.001, 0.0], [1.0, f32::NAN])).is_ok());
+        assert_eq!(
+            read(&small_geotiff([0.001, 0.001, 0.0], [1.0, f32::INFINITY]))
+                .unwrap_err()
+                .to_string(),
+            "p.tif: field `(image data)`: infinite population density at row 0, column 1 \
+             (no-data is NaN or GDAL_NODATA)"
+        );
+        let e = read(&small_geotiff([f64::INFINITY, 0.001, 0.0], [1.0, 2.0]))
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.starts_with("p.tif: field `ModelPixelScaleTag`: expected positive"),
+            "{e}"
+        );
     }
 
     #[test]
