@@ -573,6 +573,21 @@ pub fn build_world(inp: &BuildInputs) -> anyhow::Result<(World, BuildReport)> {
     for zf in &zone_files {
         let name = zf.display().to_string();
         let zones = geozones::parse_geozones(&read_text(zf)?, &name)?;
+        if zones.is_empty() {
+            report
+                .warnings
+                .push(format!("{name}: the file holds no zones"));
+        }
+        // Authorisations go by id: one id on several zones lifts them all.
+        let mut ids: BTreeMap<&str, usize> = BTreeMap::new();
+        for z in &zones {
+            *ids.entry(z.id.as_str()).or_default() += 1;
+        }
+        for (id, n) in ids.into_iter().filter(|&(_, n)| n > 1) {
+            report.warnings.push(format!(
+                "{name}: zone id {id:?} is used by {n} zones: authorising it lifts all of them"
+            ));
+        }
         let r = paint_zones(
             &mut world.layers,
             &zones,

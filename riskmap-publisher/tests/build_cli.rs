@@ -172,6 +172,51 @@ fn ed269_zone_on_a_grid_around_geneva() {
     assert_eq!(j["zones_skipped"], serde_json::json!(["LSXX"]));
 }
 
+/// Two zones under one id: both painted, and the build warns that authorising the id would
+/// lift both. A file without zones is warned about too.
+#[test]
+fn zones_sharing_an_id_or_no_zones_are_warned_about() {
+    let dir = tempfile::tempdir().unwrap();
+    let cfg = dir.path().join("g.toml");
+    let zones = dir.path().join("z.geojson");
+    let feature = |lon: f64| {
+        format!(
+            r#"{{"type": "Feature", "properties": {{"id": "Z"}}, "geometry": {{"type": "Polygon",
+              "coordinates": [[[{lon}, 46.206], [{}, 46.206], [{}, 46.207], [{lon}, 46.206]]]}}}}"#,
+            lon + 0.002,
+            lon + 0.002
+        )
+    };
+    std::fs::write(
+        &zones,
+        format!(
+            r#"{{"type": "FeatureCollection", "features": [{}, {}]}}"#,
+            feature(6.161),
+            feature(6.170)
+        ),
+    )
+    .unwrap();
+    let grid = "cell_size_m = 10\n[grid]\norigin_lat = 46.205\norigin_lon = 6.160\nwidth_m = 1500\nheight_m = 1800\n";
+    std::fs::write(&cfg, format!("{grid}[geozones]\nfiles = [{zones:?}]\n")).unwrap();
+    let out = dir.path().join("g.rpm");
+    let j = ok_json(&run(&["build", "--config", p(&cfg), "--out", p(&out)]));
+    assert_eq!(j["warnings"], 1, "{j}");
+    assert!(j["zone_cells"].as_u64().unwrap() > 0, "{j}");
+    let o = bin()
+        .args(["build", "--config", p(&cfg), "--out", p(&out)])
+        .env("RUST_LOG", "warn")
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        err.contains("zone id \"Z\" is used by 2 zones: authorising it lifts all of them"),
+        "{err}"
+    );
+    std::fs::write(&zones, r#"{"type": "FeatureCollection", "features": []}"#).unwrap();
+    let j = ok_json(&run(&["build", "--config", p(&cfg), "--out", p(&out)]));
+    assert_eq!(j["warnings"], 1, "{j}");
+}
+
 #[test]
 fn population_grid_with_stated_unit() {
     let dir = tempfile::tempdir().unwrap();
