@@ -64,7 +64,8 @@ use common::riskmodel::population::{
     DensityRaster, DensityUnit, PopulationTable, RasterCrs, TimeProfile, parse_area_polygons,
 };
 use common::riskmodel::{
-    CityParams, GridShape, Layers, ModelParams, UavProfile, World, city, geozones, osm,
+    CityParams, GridShape, Layers, MAX_BUILD_CELLS, ModelParams, UavProfile, World, city, geozones,
+    osm,
 };
 use serde::Deserialize;
 
@@ -290,10 +291,6 @@ impl BuildInputs {
     }
 }
 
-/// Cells the builder accepts. It holds about 22 bytes a cell (land use, density, sheltering,
-/// building height, no-fly mark, the risk-costs), so 2^27 cells take about 3 GB; larger maps
-/// ran machines out of memory and aborted. A larger cell size makes them fit.
-const MAX_BUILD_CELLS: u64 = 1 << 27;
 /// Longest side of a built map (see [`build_world`]).
 const MAX_BUILD_EXTENT_M: f64 = 1.0e6;
 

@@ -173,14 +173,28 @@ pub fn report(
     })
 }
 
+/// Most generated missions in one run: the planner's default fleet limit (`max_uavs`).
+/// A million simulated UAVs filled gigabytes and never finished.
+const MAX_GENERATED: usize = 10_000;
+
+/// Checks the flags of generated missions. A NaN or infinite distance can never be met, and
+/// the generator would search for missions forever.
+fn check_generated(count: usize, min_distance_m: f64) -> anyhow::Result<()> {
+    if count == 0 || count > MAX_GENERATED {
+        anyhow::bail!("--count {count}: must be from 1 to {MAX_GENERATED}");
+    }
+    if !(min_distance_m.is_finite() && min_distance_m >= 0.0) {
+        anyhow::bail!("--min-distance-m {min_distance_m}: must be a finite number of metres >= 0");
+    }
+    Ok(())
+}
+
 /// Runs `uav-sim run`.
 pub async fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
     let missions = match &args.missions {
         Some(p) => MissionSource::List(missions_from_file(p)?),
         None => {
-            if args.count == 0 {
-                anyhow::bail!("--count must be at least 1");
-            }
+            check_generated(args.count, args.min_distance_m)?;
             MissionSource::Generate {
                 count: args.count,
                 seed: args.seed,
@@ -203,4 +217,31 @@ pub async fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
         Some(args.time_scale),
         |_| {},
     )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn generated_missions_need_a_sane_count_and_distance() {
+        assert!(check_generated(3, 800.0).is_ok());
+        assert!(check_generated(MAX_GENERATED, 0.0).is_ok());
+        for (count, d, want) in [
+            (0, 800.0, "--count 0: must be from 1 to 10000"),
+            (1_000_000, 800.0, "--count 1000000: must be from 1 to 10000"),
+            (
+                1,
+                f64::NAN,
+                "--min-distance-m NaN: must be a finite number of metres >= 0",
+            ),
+            (
+                1,
+                -1.0,
+                "--min-distance-m -1: must be a finite number of metres >= 0",
+            ),
+        ] {
+            assert_eq!(check_generated(count, d).unwrap_err().to_string(), want);
+        }
+    }
 }

@@ -16,6 +16,7 @@
 //! same parameters give a byte-identical map on every machine.
 
 use super::InputError;
+use super::MAX_BUILD_CELLS;
 use super::casualty::ModelParams;
 use super::layers::{LandUse, LandUseTable, Landmark, Layers, World};
 use super::population::TimeProfile;
@@ -143,11 +144,15 @@ pub fn try_builtin_city(p: &CityParams) -> Result<World, InputError> {
     }
     let cols = (p.width_m / p.cell_size_m).round();
     let rows = (p.height_m / p.cell_size_m).round();
-    if cols < 1.0 || rows < 1.0 || cols * rows > (1u64 << 31) as f64 {
+    if cols < 1.0 || rows < 1.0 || cols * rows > MAX_BUILD_CELLS as f64 {
         return Err(InputError::field(
             src,
-            "cell_size_m",
-            format!("gives an impossible grid of {cols} x {rows} cells"),
+            "width_m, height_m, cell_size_m",
+            format!(
+                "{} x {} m in cells of {} m give {cols:e} x {rows:e} cells: from 1 x 1 to \
+                 {MAX_BUILD_CELLS} cells in all (about 22 bytes each to build)",
+                p.width_m, p.height_m, p.cell_size_m
+            ),
         ));
     }
     let shape = GridShape::new(cols as u32, rows as u32, p.cell_size_m);
@@ -535,5 +540,18 @@ mod tests {
         })
         .unwrap_err();
         assert!(e.to_string().contains("cell_size_m"), "{e}");
+        // Too many cells to build is refused before any layer is allocated.
+        let e = try_builtin_city(&CityParams {
+            width_m: 2000.0,
+            height_m: 1500.0,
+            cell_size_m: 0.05,
+            ..CityParams::default()
+        })
+        .unwrap_err();
+        assert_eq!(
+            e.to_string(),
+            "built-in city: field `width_m, height_m, cell_size_m`: 2000 x 1500 m in cells of 0.05 m \
+             give 4e4 x 3e4 cells: from 1 x 1 to 134217728 cells in all (about 22 bytes each to build)"
+        );
     }
 }

@@ -28,6 +28,11 @@ pub mod population;
 pub mod profile;
 pub mod raster;
 
+/// Most cells of a map built from layers. Building holds about 22 bytes a cell (land use,
+/// density, sheltering, building height, no-fly mark, the risk-costs), so 2^27 cells take
+/// about 3 GB; larger maps ran machines out of memory and aborted. Larger cells make them fit.
+pub const MAX_BUILD_CELLS: u64 = 1 << 27;
+
 pub use casualty::{CasualtyModel, Impact, ModelParams, Normalization};
 pub use city::{CityParams, builtin_city};
 pub use events::{Event, EventEngine, Scenario, ScenarioError, ScheduledEvent};
