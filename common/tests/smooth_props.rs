@@ -5,12 +5,12 @@ use std::f64::consts::{FRAC_PI_2, PI, SQRT_2};
 
 use common::borderland::{self, BorderlandWorkspace};
 use common::dubins::{DubinsPath, Pose, wrap_pi};
-use common::postopt::{LosCost, post_optimize};
+use common::postopt::{LosCost, post_optimize, post_optimize_with_clearance};
 use common::repair::{ChangeKind, CurrentPath, RepairOptions, point_at_length, random_change};
 use common::rng::SplitMix64;
 use common::smooth::{
     FLIGHT_SAMPLE_STEP_M, SmoothError, SmoothOptions, SmoothTuning, SpliceReport, Trajectory,
-    smooth_path, smooth_path_with, smooth_spliced,
+    flight_clearance_m, smooth_path, smooth_path_with, smooth_spliced,
 };
 use common::{Budget, Cell, DiffMap, MapDelta, PlanOptions, Point, RiskGrid, VersionedMap, plan};
 use proptest::prelude::*;
@@ -298,6 +298,51 @@ proptest! {
         radius_cells in 0.3f64..3.0,
     ) {
         smooth_planned_query(seed, w, h, cs, blocks, radius_cells);
+    }
+
+    /// What `planner-service plan --post-opt --smooth` returns by default: shortcuts that keep
+    /// the flight clearance, and a curve smoothed with it. Neither touches a no-fly cell,
+    /// every shortcut keeps the clearance, the cost never rises, the ends stay.
+    #[test]
+    fn plans_kept_at_the_flight_clearance_stay_out_of_no_fly_cells(
+        seed in any::<u64>(),
+        w in 16u32..48,
+        h in 16u32..48,
+        cs in prop::sample::select(vec![1.0, 2.5, 10.0]),
+        blocks in 2u32..14,
+        radius_cells in 0.3f64..3.0,
+    ) {
+        let grid = random_grid(seed, w, h, cs, blocks);
+        let mut rng = SplitMix64::new(seed ^ 0x5EED);
+        let (Some(s), Some(g)) = (random_flyable(&grid, &mut rng), random_flyable(&grid, &mut rng))
+        else {
+            return Ok(());
+        };
+        let Ok(path) = plan(&grid, s, g, &PlanOptions::default(), &Budget::unlimited()) else {
+            return Ok(());
+        };
+        let c = flight_clearance_m(&grid);
+        let wp = path.waypoints(&grid);
+        let po = post_optimize_with_clearance(&grid, &wp, LosCost::Exact, c);
+        prop_assert!(po.is_clear(&grid));
+        prop_assert!(po
+            .points
+            .windows(2)
+            .all(|l| common::los::segment_keeps_clearance(&grid, l[0], l[1], c)));
+        prop_assert!(po.cost <= path.cost + 1e-9 * path.cost.max(1.0));
+        prop_assert_eq!(po.points[0], wp[0]);
+        prop_assert_eq!(po.points.last(), wp.last());
+        let r = radius_cells * cs;
+        let opts = SmoothOptions::new(r, r / 4.0);
+        let tuning = SmoothTuning {
+            clearance_m: c.min(0.5 * opts.min_turn_radius_m),
+            ..SmoothTuning::default()
+        };
+        match smooth_path_with(&grid, &po.points, &opts, &tuning) {
+            Ok(t) => check_trajectory(&grid, &po.points, &t),
+            Err(SmoothError::Unsafe { .. } | SmoothError::DeviationCap { .. }) => {}
+            Err(e) => panic!("unexpected error {e}"),
+        }
     }
 
     /// The exact checker never misses what dense sampling sees, on arbitrary Dubins legs.
