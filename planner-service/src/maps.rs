@@ -49,6 +49,20 @@ impl MapFormat {
 /// Options a format does not use are reported in the log rather than silently dropped:
 /// `cell_size_m` only applies to `.map` files, the others carry their own cell size.
 pub fn load_map_file(path: &Path, opts: &LoadOptions) -> anyhow::Result<RiskGrid> {
+    load_map(path, opts).map(|m| m.grid)
+}
+
+/// A loaded map and what the loader took from the options.
+#[derive(Debug)]
+pub struct LoadedMap {
+    pub grid: RiskGrid,
+    /// Whether the flyable cells got `uniform_risk`: Moving AI maps and trinary Nav2 maps
+    /// have no risk values of their own, the other formats carry risk-costs.
+    pub uses_uniform_risk: bool,
+}
+
+/// [`load_map_file`], also saying whether the map used the uniform risk.
+pub fn load_map(path: &Path, opts: &LoadOptions) -> anyhow::Result<LoadedMap> {
     if path.is_dir() {
         bail!("{}: is a directory, not a map file", path.display());
     }
@@ -61,10 +75,10 @@ pub fn load_map_file(path: &Path, opts: &LoadOptions) -> anyhow::Result<RiskGrid
             "{name}: --cell-size-m is ignored: only Moving AI .map files lack a cell size"
         );
     }
-    let grid = match format {
-        MapFormat::MovingAi => movingai::parse_map(&bytes, &name, opts)?,
-        MapFormat::Asc => asc::parse(&bytes, &name, opts)?.grid,
-        MapFormat::Rpm => rpm::parse(&bytes, &name, opts)?,
+    let (grid, uses_uniform_risk) = match format {
+        MapFormat::MovingAi => (movingai::parse_map(&bytes, &name, opts)?, true),
+        MapFormat::Asc => (asc::parse(&bytes, &name, opts)?.grid, false),
+        MapFormat::Rpm => (rpm::parse(&bytes, &name, opts)?, false),
         MapFormat::Nav2 => {
             let dir = path.parent().map(Path::to_path_buf).unwrap_or_default();
             let map = nav2::parse(&bytes, &name, opts, |image| {
@@ -74,7 +88,7 @@ pub fn load_map_file(path: &Path, opts: &LoadOptions) -> anyhow::Result<RiskGrid
             for w in &map.meta.warnings {
                 tracing::warn!("{w}");
             }
-            map.grid
+            (map.grid, map.meta.mode == nav2::Mode::Trinary)
         }
     };
     tracing::debug!(
@@ -84,22 +98,10 @@ pub fn load_map_file(path: &Path, opts: &LoadOptions) -> anyhow::Result<RiskGrid
         grid.cell_size_m(),
         grid.no_fly_count()
     );
-    Ok(grid)
-}
-
-/// Whether the map at `path` takes its flyable cells' risk from `--uniform-risk`: Moving AI
-/// maps and trinary Nav2 maps do, the others carry risk-costs. A file that cannot be read
-/// counts as taking it (loading it reports the real problem).
-pub fn has_uniform_risk(path: &Path) -> bool {
-    match MapFormat::of_path(path) {
-        Ok(MapFormat::MovingAi) => true,
-        Ok(MapFormat::Nav2) => std::fs::read(path)
-            .ok()
-            .and_then(|b| nav2::parse_yaml(&b, "").ok())
-            .is_none_or(|m| m.mode == nav2::Mode::Trinary),
-        Ok(MapFormat::Asc | MapFormat::Rpm) => false,
-        Err(_) => true,
-    }
+    Ok(LoadedMap {
+        grid,
+        uses_uniform_risk,
+    })
 }
 
 /// A Nav2 image path is relative to the YAML's directory unless absolute.
@@ -140,15 +142,23 @@ mod tests {
         std::fs::write(dir.join("img.pgm"), &files.pgm).unwrap();
         let g = load_map_file(&dir.join("m.yaml"), &LoadOptions::default()).unwrap();
         assert_eq!((g.width(), g.height(), g.cell_size_m()), (3, 2, 0.5));
-        assert!(
-            !has_uniform_risk(&dir.join("m.yaml")),
-            "a scale-mode map has risk-costs"
-        );
+        let uses = |name: &str| {
+            load_map(&dir.join(name), &LoadOptions::default())
+                .unwrap()
+                .uses_uniform_risk
+        };
+        assert!(!uses("m.yaml"), "a scale-mode map has risk-costs");
         let trinary = nav2::write(&grid, "img.pgm", nav2::WriteMode::Trinary);
         std::fs::write(dir.join("t.yaml"), &trinary.yaml).unwrap();
-        assert!(has_uniform_risk(&dir.join("t.yaml")));
-        assert!(has_uniform_risk(Path::new("x.map")));
-        assert!(!has_uniform_risk(Path::new("x.asc")));
+        assert!(uses("t.yaml"));
+        std::fs::write(
+            dir.join("x.map"),
+            "type octile\nheight 1\nwidth 2\nmap\n..\n",
+        )
+        .unwrap();
+        assert!(uses("x.map"));
+        std::fs::write(dir.join("x.asc"), asc::write(&grid, 0.0, 0.0)).unwrap();
+        assert!(!uses("x.asc"));
         let e = load_map_file(&dir, &LoadOptions::default()).unwrap_err();
         assert_eq!(
             format!("{e:#}"),

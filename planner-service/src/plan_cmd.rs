@@ -25,7 +25,7 @@ use common::smooth::{self, SmoothOptions, SmoothTuning, Trajectory};
 use common::{Algorithm, Budget, Cell, Point, RiskGrid, Searcher};
 use serde_json::{Map, Value, json};
 
-use crate::maps::{LoadOptions, load_map_file};
+use crate::maps::{LoadOptions, load_map};
 
 /// Output formats.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
@@ -487,14 +487,15 @@ pub fn run(args: PlanArgs) -> anyhow::Result<ExitCode> {
         cell_size_m: args.cell_size_m,
         r_min: args.r_min,
     };
-    if args.uniform_risk.is_some() && !crate::maps::has_uniform_risk(&args.map) {
+    let loaded = load_map(&args.map, &load)?;
+    if args.uniform_risk.is_some() && !loaded.uses_uniform_risk {
         tracing::warn!(
             "--uniform-risk is ignored: {} carries its own risk-costs (only Moving AI .map and \
              trinary Nav2 maps have none)",
             args.map.display()
         );
     }
-    let mut grid = load_map_file(&args.map, &load)?;
+    let mut grid = loaded.grid;
     if let Some((lat, lon)) = args.geo_origin {
         if grid.geo().is_some() {
             tracing::warn!("--geo-origin replaces the map file's geo-reference");

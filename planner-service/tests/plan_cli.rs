@@ -947,6 +947,25 @@ fn unused_options_are_warned_about_and_a_directory_is_not_a_map() {
     ] {
         assert!(e.contains(w), "missing {w:?} in {e}");
     }
+    // A map with its own risk-costs takes no uniform risk.
+    let g = RiskGrid::new(3, 1, 1.0, 0.01, vec![0.2, 0.3, 0.4]).unwrap();
+    let asc_map = s.file("m.asc", common::formats::asc::write(&g, 0.0, 0.0));
+    let o = run(&[
+        "--map",
+        asc_map.to_str().unwrap(),
+        "--start",
+        "0,0",
+        "--goal",
+        "2,0",
+        "--uniform-risk",
+        "0.3",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(
+        stderr(&o).contains("--uniform-risk is ignored"),
+        "{}",
+        stderr(&o)
+    );
     let dir = s.0.to_str().unwrap();
     let e = fails(&["--map", dir, "--start", "0,0", "--goal", "2,0"]);
     assert!(
