@@ -591,10 +591,12 @@ pub fn run(args: PlanArgs) -> anyhow::Result<ExitCode> {
         ] {
             crate::planning::check_turn_radius(&grid, what, r).map_err(anyhow::Error::msg)?;
         }
-        if cfg.tuning.clearance_m >= so.min_turn_radius_m {
+        // The smoother's own rule; the other knobs are its defaults, so only the clearance
+        // can break it here.
+        if let Err(e) = cfg.tuning.validate(so) {
             bail!(
                 "--clearance-m {} must be below the smallest turn radius, --min-turn-radius-m \
-                 (default R / 4) = {} m",
+                 (default R / 4) = {} m ({e})",
                 crate::planning::fmt_num(cfg.tuning.clearance_m),
                 crate::planning::fmt_num(so.min_turn_radius_m)
             );

@@ -450,22 +450,8 @@ pub fn build_world(inp: &BuildInputs) -> anyhow::Result<(World, BuildReport)> {
                     .unwrap_or(d0.default_building_height_m),
                 level_height_m: cfg.osm.level_height_m.unwrap_or(d0.level_height_m),
             };
-            // These come from the config, not from the OSM file: say so (`paint_osm` checks
-            // them too, naming the file it paints).
-            for (f, v) in [
-                (
-                    "osm.default_building_height_m",
-                    opts.default_building_height_m,
-                ),
-                ("osm.level_height_m", opts.level_height_m),
-            ] {
-                if !(v.is_finite() && v > 0.0) {
-                    bail!(
-                        "{}: field `{f}`: must be a positive number of metres, got {v}",
-                        inp.config_name
-                    );
-                }
-            }
+            // These come from the config, not from the OSM file: errors name the config.
+            opts.validate(&inp.config_name)?;
             let r = paint_osm(&mut layers, d, &opts, name)?;
             report.buildings = r.buildings;
             report.building_cells = r.building_cells;

@@ -325,6 +325,28 @@ pub struct OsmOptions {
     pub level_height_m: f64,
 }
 
+impl OsmOptions {
+    /// Checks the options; errors name `source` (where the options were given) and the field.
+    pub fn validate(&self, source: &str) -> Result<(), InputError> {
+        for (field, v) in [
+            (
+                "osm.default_building_height_m",
+                self.default_building_height_m,
+            ),
+            ("osm.level_height_m", self.level_height_m),
+        ] {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(InputError::field(
+                    source,
+                    field,
+                    format!("must be a positive number of metres, got {v}"),
+                ));
+            }
+        }
+        Ok(())
+    }
+}
+
 impl Default for OsmOptions {
     fn default() -> Self {
         Self {
@@ -448,21 +470,7 @@ pub fn paint_osm(
     opts: &OsmOptions,
     source: &str,
 ) -> Result<OsmReport, InputError> {
-    for (field, v) in [
-        (
-            "osm.default_building_height_m",
-            opts.default_building_height_m,
-        ),
-        ("osm.level_height_m", opts.level_height_m),
-    ] {
-        if !(v.is_finite() && v > 0.0) {
-            return Err(InputError::field(
-                source,
-                field,
-                format!("must be a positive number of metres, got {v}"),
-            ));
-        }
-    }
+    opts.validate(source)?;
     let geo = layers.need_geo(source)?;
     let shape = layers.shape;
     let mut rep = OsmReport {
