@@ -332,7 +332,7 @@ fn validate_patch(grid: &RiskGrid, p: &Patch) -> Result<(), GridError> {
         });
     }
     for (i, v) in p.values.iter().enumerate() {
-        if !(v.is_finite() && (0.0..=1.0).contains(v)) {
+        if !crate::grid::is_valid_risk(*v) {
             return Err(GridError::BadValue {
                 row: p.y0 + (i / p.width as usize) as u32,
                 col: p.x0 + (i % p.width as usize) as u32,

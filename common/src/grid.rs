@@ -199,6 +199,19 @@ impl PartialEq for ClearanceCache {
     }
 }
 
+/// Whether `v` is a risk-cost a grid accepts: a number in `[0, 1]` (1 and only 1 is no-fly).
+/// The one rule for every place that takes risk values (grids, deltas, map files).
+#[inline]
+pub fn is_valid_risk(v: f32) -> bool {
+    (0.0..=1.0).contains(&v)
+}
+
+/// Whether `r` is an `r_min` a grid accepts: a number in `(0, 1)`.
+#[inline]
+pub fn is_valid_r_min(r: f64) -> bool {
+    r.is_finite() && r > 0.0 && r < 1.0
+}
+
 /// Smallest cell size a grid accepts, metres (see [`GridError::CellSizeOutOfRange`]).
 pub const MIN_CELL_SIZE_M: f64 = 1e-3;
 /// Largest cell size a grid accepts, metres.
@@ -230,7 +243,7 @@ impl RiskGrid {
         if !(MIN_CELL_SIZE_M..=MAX_CELL_SIZE_M).contains(&cell_size_m) {
             return Err(GridError::CellSizeOutOfRange(cell_size_m));
         }
-        if !(r_min.is_finite() && r_min > 0.0 && r_min < 1.0) {
+        if !is_valid_r_min(r_min) {
             return Err(GridError::BadRMin(r_min));
         }
         let expected = width as usize * height as usize;
@@ -245,7 +258,7 @@ impl RiskGrid {
         let mut cells = values;
         let floor = r_min as f32;
         for (i, v) in cells.iter_mut().enumerate() {
-            if !(v.is_finite() && *v >= 0.0 && *v <= 1.0) {
+            if !is_valid_risk(*v) {
                 return Err(GridError::BadValue {
                     row: (i / width as usize) as u32,
                     col: (i % width as usize) as u32,
@@ -403,7 +416,7 @@ impl RiskGrid {
 
     /// Sets one value (validated like [`RiskGrid::new`]).
     pub fn set(&mut self, c: Cell, value: f32) -> Result<(), GridError> {
-        if !(value.is_finite() && (0.0..=1.0).contains(&value)) {
+        if !is_valid_risk(value) {
             return Err(GridError::BadValue {
                 row: c.y,
                 col: c.x,
@@ -453,7 +466,7 @@ impl RiskGrid {
             });
         }
         for (i, v) in values.iter().enumerate() {
-            if !(v.is_finite() && (0.0..=1.0).contains(v)) {
+            if !is_valid_risk(*v) {
                 return Err(GridError::BadValue {
                     row: y0 + (i / w as usize) as u32,
                     col: x0 + (i % w as usize) as u32,

@@ -26,7 +26,7 @@
 //! | 72 + n | 4 | CRC-32 (IEEE) of bytes 0 .. 72 + n |
 
 use crate::geo::GeoRef;
-use crate::grid::{MAX_CELL_SIZE_M, MIN_CELL_SIZE_M, RiskGrid};
+use crate::grid::{MAX_CELL_SIZE_M, MIN_CELL_SIZE_M, RiskGrid, is_valid_r_min, is_valid_risk};
 
 use super::{FormatError, LoadOptions, Location};
 
@@ -285,7 +285,7 @@ pub fn parse(bytes: &[u8], file: &str, opts: &LoadOptions) -> Result<RiskGrid, F
     }
     // Checked even when the option replaces it: a file with a bad r_min is broken, and the
     // option does not make it sound.
-    if !valid_r_min(file_r_min) {
+    if !is_valid_r_min(file_r_min) {
         return Err(r.bad(28, "r_min", file_r_min.to_string(), "must be in (0, 1)"));
     }
     let cells = width as usize * height as usize;
@@ -308,7 +308,7 @@ pub fn parse(bytes: &[u8], file: &str, opts: &LoadOptions) -> Result<RiskGrid, F
                 .chunks_exact(4)
                 .map(|c| f32::from_le_bytes(c.try_into().unwrap()))
                 .collect();
-            if let Some(i) = values.iter().position(|&v| !valid_risk(v)) {
+            if let Some(i) = values.iter().position(|&v| !is_valid_risk(v)) {
                 return Err(bad_risk(file, HEADER_LEN + 4 * i, i, width, values[i], ""));
             }
             values
@@ -365,7 +365,7 @@ pub fn parse(bytes: &[u8], file: &str, opts: &LoadOptions) -> Result<RiskGrid, F
     let r_min = match opts.r_min {
         // Said to be the option's: the file has an r_min of its own, and a bare
         // "r_min must be in (0, 1)" would send the user looking for a fault in it.
-        Some(o) if !valid_r_min(o) => {
+        Some(o) if !is_valid_r_min(o) => {
             return Err(FormatError::BadOption {
                 file: file.to_string(),
                 option: "r_min".into(),
@@ -382,14 +382,9 @@ pub fn parse(bytes: &[u8], file: &str, opts: &LoadOptions) -> Result<RiskGrid, F
         })
 }
 
-/// `RiskGrid::new`'s rule for a risk-cost, checked here so that the error can name the byte
-/// and print the value as the f32 the file holds (the grid's error has it widened to f64,
-/// `-0.10000000149011612` for a stored `-0.1`).
-fn valid_risk(v: f32) -> bool {
-    (0.0..=1.0).contains(&v)
-}
-
-/// A risk-cost that fails [`valid_risk`]: stored at byte `at`, for the cell of row-major
+/// A risk-cost that fails [`is_valid_risk`] (checked here, before `RiskGrid::new`, so that the
+/// error can name the byte and print the value as the f32 the file holds; the grid's error has
+/// it widened to f64, `-0.10000000149011612` for a stored `-0.1`): stored at byte `at`, for the cell of row-major
 /// index `i` (the first of its run, for runs).
 fn bad_risk(file: &str, at: usize, i: usize, width: u32, v: f32, note: &str) -> FormatError {
     let w = width as usize;
@@ -408,11 +403,6 @@ fn hex(b: &[u8]) -> String {
         .map(|x| format!("0x{x:02x}"))
         .collect::<Vec<_>>()
         .join(" ")
-}
-
-/// `RiskGrid::new`'s rule for `r_min`.
-fn valid_r_min(r: f64) -> bool {
-    r.is_finite() && r > 0.0 && r < 1.0
 }
 
 fn decode_runs(
@@ -498,7 +488,7 @@ fn decode_runs(
                 ),
             });
         }
-        if !valid_risk(v) {
+        if !is_valid_risk(v) {
             let note = format!(" (a run of {count} cells)");
             return Err(bad_risk(file, HEADER_LEN + i, first, width, v, &note));
         }
