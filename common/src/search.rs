@@ -592,12 +592,12 @@ impl Searcher {
         self.last_goal_g
     }
 
-    /// Prepares the per-cell state for a new search; O(1) unless the map size changed or the
-    /// generation counter wrapped.
-    fn reset(&mut self, n: usize) -> Result<(), PlanError> {
+    /// Sizes the per-cell state for a map of `n` cells, fallibly: an allocation failure would
+    /// abort the process, and the loaders accept maps of up to 2^31 cells (32 GiB of state).
+    /// Called before the search proper, so that the search loop compiles as without it.
+    #[inline(never)]
+    fn size_for(&mut self, n: usize) -> Result<(), PlanError> {
         if self.nodes.len() != n {
-            // Fallible: an allocation failure would abort the process, and a map of up to
-            // 2^31 cells (32 GiB of state) is accepted by the loaders.
             self.nodes = Vec::new();
             let mut nodes = Vec::new();
             nodes
@@ -610,6 +610,13 @@ impl Searcher {
             self.nodes = nodes;
             self.generation = 0;
         }
+        Ok(())
+    }
+
+    /// Prepares the per-cell state (sized by [`Searcher::size_for`]) for a new search; O(1)
+    /// unless the generation counter wrapped.
+    fn reset(&mut self, n: usize) {
+        debug_assert_eq!(self.nodes.len(), n);
         self.generation += 1;
         if self.generation >= u32::MAX / 2 {
             for s in &mut self.nodes {
@@ -618,7 +625,6 @@ impl Searcher {
             self.generation = 1;
         }
         self.last_goal_g = None;
-        Ok(())
     }
 
     /// One search from `start` to `goal` inside `region`. Cells outside the region are never
@@ -633,6 +639,7 @@ impl Searcher {
         region: &R,
         budget: &Budget<'_>,
     ) -> Result<GridPath, PlanError> {
+        self.size_for(grid.len())?;
         self.search_impl(grid, start, goal, opts, region, budget, None)
     }
 
@@ -652,6 +659,7 @@ impl Searcher {
         budget: &Budget<'_>,
         landmarks: &Landmarks,
     ) -> Result<GridPath, PlanError> {
+        self.size_for(grid.len())?;
         self.search_impl(grid, start, goal, opts, region, budget, Some(landmarks))
     }
 
@@ -768,7 +776,7 @@ impl Searcher {
         edge: impl Fn(f64, f64, f64) -> f64,
         heur: impl Fn(usize, f64, f64) -> f64,
     ) -> Result<GridPath, PlanError> {
-        self.reset(grid.len())?;
+        self.reset(grid.len());
         self.queue.reset(spread);
         let open_stamp = self.generation * 2;
         #[cfg(test)]
@@ -1481,7 +1489,7 @@ mod tests {
         let mut s = Searcher::new();
         for n in [usize::MAX / 4, 1usize << 50] {
             assert_eq!(
-                s.reset(n),
+                s.size_for(n),
                 Err(PlanError::OutOfMemory {
                     cells: n,
                     bytes: n.saturating_mul(16)
